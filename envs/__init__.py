@@ -1,0 +1,11 @@
+"""MuJoCo tasks, a vectorized simulator for rsl-rl, and data collection with PPO.
+
+Importing this package registers the built-in tasks (``make_task("ant")``).
+"""
+
+from __future__ import annotations
+
+from envs import ant as _ant  # noqa: F401  # registers "ant"
+from envs.task import StateLayout, Task, make_task, register_task, task_names
+
+__all__ = ["StateLayout", "Task", "make_task", "register_task", "task_names"]

@@ -187,8 +187,11 @@ def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def read_yaml(path: str | Path) -> dict[str, Any]:
+def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Reads a YAML mapping, with errors that name the file.
+
+    A top-level ``base: other.yaml`` (relative to this file) is read first and this file's keys are
+    merged over it, so variants of a config state only what differs.
 
     Raises:
         ConfigError: If the file is missing, is not valid YAML, or is not a mapping.
@@ -204,7 +207,16 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"config file {path}: 'base' must be a path to another YAML file, got {base!r}")
+    seen = (*_seen, path.resolve())
+    base_path = (path.parent / base).resolve()
+    if base_path in seen:
+        raise ConfigError(f"config file {path}: 'base: {base}' makes a cycle of includes")
+    return merge(read_yaml(base_path, seen), data)
 
 
 def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:

@@ -1,0 +1,174 @@
+"""The ``Task`` abstraction: one robot task, its state layout, reward, termination and simulator access.
+
+A task is the single home of everything that must agree between the simulator and the imagination
+(shared/DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
+policy observation built from a state, and how to put a simulator into a state taken from data. Adding a
+new MuJoCo task is one new module that subclasses :class:`Task` and registers it by name::
+
+    @register_task("hopper")
+    class HopperTask(Task): ...
+
+and an import of that module in ``envs/__init__.py``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import gymnasium
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Named, contiguous slices of a flat state vector, defined once per task.
+
+    Fields are read as attributes (``layout.joint_pos`` is a ``slice``) so that code never indexes a
+    state with bare numbers. Slices must be contiguous, non-overlapping and cover ``[0, dim)``.
+    """
+
+    slices: dict[str, slice]
+    """Name -> ``slice(start, stop)`` into the last dimension of a state."""
+    dim: int
+    """Total state dimension D."""
+
+    def __post_init__(self) -> None:
+        position = 0
+        for name, part in sorted(self.slices.items(), key=lambda item: item[1].start):
+            if part.step not in (None, 1) or part.start != position or part.stop <= part.start:
+                raise ValueError(
+                    f"StateLayout slice {name!r} = {part} must start at {position} (contiguous, no gaps or overlaps)"
+                )
+            position = part.stop
+        if position != self.dim:
+            raise ValueError(f"StateLayout slices cover [0, {position}) but dim is {self.dim}")
+
+    @classmethod
+    def from_sizes(cls, sizes: dict[str, int]) -> StateLayout:
+        """Builds a layout from ordered ``name -> size`` pairs (slices follow one another)."""
+        slices, start = {}, 0
+        for name, size in sizes.items():
+            slices[name] = slice(start, start + size)
+            start += size
+        return cls(slices=slices, dim=start)
+
+    def __getattr__(self, name: str) -> slice:
+        slices = self.__dict__.get("slices", {})
+        if name in slices:
+            return slices[name]
+        raise AttributeError(f"StateLayout has no slice {name!r}; known slices are {list(slices)}")
+
+    def size(self, name: str) -> int:
+        """Number of dims of the slice ``name``."""
+        part = getattr(self, name)
+        return part.stop - part.start
+
+    def as_ranges(self) -> dict[str, tuple[int, int]]:
+        """``name -> (start, stop)``: the JSON-safe form stored in ``DatasetMeta.layout``."""
+        return {name: (part.start, part.stop) for name, part in self.slices.items()}
+
+
+class Task(ABC):
+    """One robot task; the same reward and termination serve the simulator and the imagination.
+
+    Class attributes every task sets: ``name``, ``state_dim`` (D), ``action_dim`` (A), ``layout``,
+    ``contact_dim`` (C, 0 when absent), ``has_termination``, ``episode_length`` (simulator time-out in steps)
+    and ``dt`` (seconds per step).
+    """
+
+    name: str
+    state_dim: int
+    action_dim: int
+    layout: StateLayout
+    contact_dim: int = 0
+    has_termination: bool
+    episode_length: int
+    dt: float
+
+    @abstractmethod
+    def make_env(self, seed: int | None = None) -> gymnasium.Env:
+        """A fresh simulator of this task (with its time limit); ``seed`` seeds its first reset."""
+
+    @abstractmethod
+    def reward(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, **extra: Any
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Reward of transitions, as a total and its named terms (which sum to it), in raw units.
+
+        Args:
+            state: Raw states s_t. Shape: (N, D).
+            action: Actions a_t. Shape: (N, A).
+            next_state: Raw next states s_{t+1}. Shape: (N, D).
+            **extra: Task-specific inputs (commands, ...).
+
+        Returns:
+            total: Shape: (N,). terms: name -> Shape: (N,), signed so that ``sum(terms) == total``.
+        """
+
+    @abstractmethod
+    def terminated(self, next_state: torch.Tensor) -> torch.Tensor:
+        """Whether each raw state is terminal. ``next_state``: (N, D). Returns bool (N,)."""
+
+    @abstractmethod
+    def policy_observation(self, state: torch.Tensor, **extra: Any) -> torch.Tensor:
+        """The policy's observation built from raw states (N, D) (plus commands where present); (N, O)."""
+
+    @abstractmethod
+    def set_state(self, env: gymnasium.Env, state: np.ndarray) -> None:
+        """Puts the simulator ``env`` (from :meth:`make_env`) into the data state ``state`` (D,)."""
+
+    @abstractmethod
+    def state_from_env(self, env: gymnasium.Env, obs: np.ndarray) -> np.ndarray:
+        """The task state (D,) float64 of ``env`` right after it returned the observation ``obs``."""
+
+    @property
+    def observation_dim(self) -> int:
+        """O, the width of :meth:`policy_observation`."""
+        state = torch.zeros(1, self.state_dim)
+        return int(self.policy_observation(state).shape[-1])
+
+    def check_batch(self, name: str, tensor: torch.Tensor, width: int) -> None:
+        """Raises ``ValueError`` naming ``name`` unless ``tensor`` has shape (N, width)."""
+        if tensor.ndim != 2 or tensor.shape[-1] != width:
+            raise ValueError(f"{self.name}: {name} must have shape (N, {width}), got {tuple(tensor.shape)}")
+
+
+_REGISTRY: dict[str, type[Task]] = {}
+TaskType = TypeVar("TaskType", bound=type[Task])
+
+
+def register_task(name: str) -> Callable[[TaskType], TaskType]:
+    """Class decorator that registers a :class:`Task` subclass under ``name`` (and sets ``cls.name``).
+
+    Raises:
+        ValueError: If ``name`` is already taken by another class.
+    """
+
+    def decorate(cls: TaskType) -> TaskType:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"task name {name!r} is already registered by {_REGISTRY[name].__qualname__}")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return decorate
+
+
+def make_task(name: str) -> Task:
+    """A new instance of the task registered as ``name``.
+
+    Raises:
+        ValueError: If no task has that name; the message lists the known names.
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; known tasks are {task_names()} (register one with @register_task)")
+    return _REGISTRY[name]()
+
+
+def task_names() -> list[str]:
+    """Names of all registered tasks, sorted."""
+    return sorted(_REGISTRY)
