@@ -1,0 +1,114 @@
+"""World-model training throughput: windows/s and achieved FLOP/s against this machine's fp32 matmul peak.
+
+One training step = ``encode`` of a 32-step history (forecast step 1), ``horizon - 1`` autoregressive steps
+fed back from the ensemble mean, the Gaussian NLL of every step, backward and an Adam step, at B = 1024
+windows. FLOPs are the analytic matmul counts of :mod:`worldmodel.flops` (training = 3 x forward); the peak is the best
+of 10 large ``torch.mm`` timed in the same run. Times are best-of-N steps (robust to other load).
+
+    python benchmarks/wm_throughput.py --quick          # ~1-2 min on 2 CPU cores
+    python benchmarks/wm_throughput.py --device cuda --variants ensemble independent mc_dropout
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from worldmodel.config import replace
+from worldmodel.flops import training_flops
+from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, gaussian_nll
+
+VARIANTS = {
+    "ensemble": ModelConfig(),
+    "independent": ModelConfig(backbone="independent"),
+    "mc_dropout": ModelConfig(kind="mc_dropout", dropout=0.1),
+}
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def matmul_peak(device: torch.device, size: int, repeats: int) -> float:
+    """Best fp32 FLOP/s of ``size x size`` matrix products."""
+    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
+    a @ b
+    _sync(device)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        _sync(device)
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 / best
+
+
+def train_step(model, optimizer, states, actions, contacts, terminated, history: int, horizon: int) -> None:
+    prediction, hidden = model.encode(states[:, :history], actions[:, :history])
+    losses = []
+    for step in range(1, horizon + 1):
+        row = history + step - 1
+        aux = auxiliary_losses(prediction, terminated[:, row], contacts[:, row])
+        losses.append(gaussian_nll(prediction, states[:, row]) + sum(aux.values()))
+        if step < horizon:
+            prediction, hidden = model.step(hidden, model.feedback_state(prediction), actions[:, row])
+    loss = torch.stack(losses).mean()
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="best of 2 timed steps per row, smaller peak probe")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--history", type=int, default=32)
+    parser.add_argument("--horizons", type=int, nargs="+", default=[1, 8, 32])
+    parser.add_argument("--variants", nargs="+", default=["ensemble"], choices=sorted(VARIANTS))
+    parser.add_argument("--state-dim", type=int, default=45, help="ANYmal-D: 45 (Ant: 105)")
+    parser.add_argument("--action-dim", type=int, default=12, help="ANYmal-D: 12 (Ant: 8)")
+    parser.add_argument("--contact-dim", type=int, default=8, help="ANYmal-D: 8 (Ant: 0)")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    repeats = 2 if args.quick else 5
+    peak_size = 2048 if args.quick else 4096
+    peak = matmul_peak(device, peak_size, 10)
+    torch.manual_seed(0)
+    window = args.history + max(args.horizons)
+    states = torch.randn(args.batch, window, args.state_dim, device=device)
+    actions = torch.randn(args.batch, window, args.action_dim, device=device)
+    contacts = (torch.rand(args.batch, window, args.contact_dim, device=device) > 0.5).float()
+    terminated = torch.zeros(args.batch, window, dtype=torch.bool, device=device)
+    print(f"device {device}, threads {torch.get_num_threads()}, fp32 mm peak {peak / 1e9:.1f} GFLOP/s")
+    print("| variant | B | history+horizon | windows/s | s/step | GFLOP/step | GFLOP/s | % of mm peak |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in args.variants:
+        config = replace(VARIANTS[name])
+        model = WorldModel(config, args.state_dim, args.action_dim, args.contact_dim, True).to(device)
+        optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+        for horizon in args.horizons:
+            step_args = (model, optimizer, states, actions, contacts, terminated, args.history, horizon)
+            train_step(*step_args)  # warm-up
+            _sync(device)
+            seconds = float("inf")
+            for _ in range(repeats):  # best of: robust to other load on a shared machine
+                start = time.perf_counter()
+                train_step(*step_args)
+                _sync(device)
+                seconds = min(seconds, time.perf_counter() - start)
+            flops = training_flops(model, args.batch, args.history, horizon)
+            print(
+                f"| {name} | {args.batch} | {args.history}+{horizon} | {args.batch / seconds:.0f} | {seconds:.2f} | "
+                f"{flops / 1e9:.0f} | {flops / seconds / 1e9:.1f} | {100 * flops / seconds / peak:.0f}% |"
+            )
+
+
+if __name__ == "__main__":
+    main()

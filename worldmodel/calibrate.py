@@ -1,0 +1,94 @@
+"""anchor@k threshold calibration over several warm-up runs (paper, Sec. "Adaptive Rollout Truncation").
+
+During the full-horizon warm-up iterations each run records the batch-mean epistemic uncertainty at every
+forecast step; the run's anchor@k threshold is the median over those iterations of the value at step k
+(:meth:`Trainer.calibration`). ``mopo calibrate`` trains ``seeds`` runs through the warm-up only, averages
+each anchor's threshold over the runs and writes them into a frozen-thresholds YAML (the paper's Table of
+frozen thresholds is the pattern), keyed by estimator, so adaptive configs can refer to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from worldmodel.config import ConfigError, load_config, to_dict
+from worldmodel.io import versions
+from worldmodel.thresholds import estimator_key, write_thresholds
+from worldmodel.trainer import TrainConfig, Trainer
+
+
+@dataclass
+class CalibrateConfig:
+    """``mopo calibrate --config configs/ant/calibrate_quick.yaml``."""
+
+    train_config: str = ""
+    """A ``train-wm`` YAML whose model, data and warm-up lengths are calibrated (its main phase is skipped)."""
+    train_overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides applied to that config."""
+    seeds: int = 3
+    """Independent warm-up runs (seeds 0 .. seeds-1); the paper averages over at least 3."""
+    anchors: list[int] = field(default_factory=lambda: [2, 4, 6, 8])
+    """Forecast steps k whose thresholds are written as ``anchor@k``."""
+    output: str = "configs/ant/thresholds.yaml"
+    """Frozen-thresholds YAML; other estimators' entries already in it are kept."""
+    run_dir: str = "runs/calibrate"
+    """Folder for the warm-up runs (one sub-folder per seed)."""
+
+    def __post_init__(self) -> None:
+        if not self.train_config:
+            raise ConfigError("calibrate: train_config is empty; pass a train-wm YAML, e.g. configs/ant/wm_quick.yaml")
+        if self.seeds < 1:
+            raise ConfigError(f"calibrate: seeds must be >= 1 (the paper uses >= 3), got {self.seeds}")
+        if not self.anchors or any(k < 1 for k in self.anchors):
+            raise ConfigError(f"calibrate: anchors must be forecast steps >= 1, got {self.anchors}")
+
+
+def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Runs the warm-ups, averages the thresholds and writes them into ``config.output``.
+
+    Returns:
+        The entry written: thresholds per anchor, per-run values, the runs' folders and provenance.
+    """
+    per_run: list[dict[str, float]] = []
+    runs = []
+    train_config = None
+    for seed in range(config.seeds):
+        run_dir = Path(config.run_dir) / f"seed_{seed}"
+        overrides = [*config.train_overrides, f"seed={seed}", f"run_dir={run_dir}"]
+        train_config = load_config(TrainConfig, config.train_config, overrides)
+        schedule = train_config.schedule
+        warmup = schedule.warmup_single_iterations + schedule.warmup_full_iterations
+        if schedule.mode == "rwmu" or schedule.warmup_full_iterations == 0:
+            raise ConfigError(
+                f"calibrate: {config.train_config} has no full-horizon warm-up (mode={schedule.mode}, "
+                f"warmup_full_iterations={schedule.warmup_full_iterations}); anchor@k is measured there"
+            )
+        overrides += [f"schedule.iterations={warmup}", "schedule.mode=fixed"]
+        train_config = load_config(TrainConfig, config.train_config, overrides)
+        trainer = Trainer(train_config, progress=progress)
+        trainer.resume_if_possible()
+        trainer.fit()
+        thresholds = trainer.calibration()
+        missing = [k for k in config.anchors if f"anchor@{k}" not in thresholds]
+        if missing:
+            raise ConfigError(f"calibrate: anchors {missing} exceed the warm-up horizon {len(thresholds)}")
+        per_run.append({f"anchor@{k}": thresholds[f"anchor@{k}"] for k in config.anchors})
+        runs.append(str(run_dir))
+    assert train_config is not None
+    averaged = {key: float(np.mean([run[key] for run in per_run])) for key in per_run[0]}
+    entry = {
+        "thresholds": averaged,
+        "per_run": per_run,
+        "runs": runs,
+        "dataset": train_config.data.path,
+        "warmup": [train_config.schedule.warmup_single_iterations, train_config.schedule.warmup_full_iterations],
+        "calibrate_config": to_dict(config),
+        "versions": versions(),
+    }
+    write_thresholds(config.output, estimator_key(train_config.model), entry)
+    return entry

@@ -1,0 +1,92 @@
+"""World-model checkpoints: self-contained files that load into a ready model anywhere.
+
+A checkpoint holds the weights, the model config, the normalizer, the full training config, the dataset
+metadata (task, dims, state layout), the iteration, the optimizer and RNG states and the counters, so
+that training resumes exactly and downstream code (imagination, evaluation) needs nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from worldmodel.config import ConfigError, from_dict
+from worldmodel.data import Normalizer
+from worldmodel.dataset import DatasetMeta
+from worldmodel.model import ModelConfig, WorldModel
+
+CHECKPOINT_FORMAT = 1
+
+
+def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Reads a world-model checkpoint with a clear error for a missing or unreadable file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"world-model checkpoint {path} does not exist; train one with mopo train-wm")
+    try:
+        state = torch.load(path, map_location=device, weights_only=False)
+    except Exception as error:  # torch raises many types for a corrupt file
+        raise ConfigError(f"world-model checkpoint {path} cannot be read ({error}); it may be truncated") from error
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigError(f"{path}: not a world-model checkpoint of this package (format {CHECKPOINT_FORMAT})")
+    return state
+
+
+@dataclass
+class LoadedWorldModel:
+    """A trained world model with what is needed to use it.
+
+    Attributes:
+        model: The network, in eval mode, on the requested device.
+        normalizer: z-scoring of states and actions fitted on the training segments.
+        meta: Dataset metadata (task, dims, named state layout).
+        config: The training config as plain data.
+        path: Where it was loaded from.
+    """
+
+    model: WorldModel
+    normalizer: Normalizer
+    meta: DatasetMeta
+    config: dict[str, Any]
+    path: Path
+
+
+def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
+    """Loads a checkpoint (a file, or a run folder holding ``checkpoint.pt``) into a ready model."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    state = load_checkpoint(path, device)
+    meta_data = dict(state["dataset_meta"])
+    meta_data["layout"] = {name: tuple(span) for name, span in meta_data["layout"].items()}
+    meta = DatasetMeta(**meta_data)
+    model_config = from_dict(ModelConfig, state["model_config"], f"{path}: model_config")
+    model = WorldModel(model_config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination)
+    model.load_state_dict(state["model"])
+    model.to(device).eval()
+    normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
+    return LoadedWorldModel(model, normalizer, meta, state["config"], path)
+
+
+def check_checkpoint_fits(state: dict[str, Any], meta, where: str) -> None:
+    """Raises a clear error when a checkpoint was made for another dataset layout.
+
+    Raises:
+        ConfigError: On a different task, state/action dims or state layout.
+    """
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT or "dataset_meta" not in state:
+        raise ConfigError(f"{where}: not a world-model checkpoint of this package (format {CHECKPOINT_FORMAT})")
+    saved = state["dataset_meta"]
+    for key in ("task", "state_dim", "action_dim", "contact_dim", "has_termination"):
+        if saved[key] != getattr(meta, key):
+            raise ConfigError(
+                f"{where}: made for {key}={saved[key]!r} but the dataset has {key}={getattr(meta, key)!r}; "
+                "use a checkpoint trained on this task's data"
+            )
+    saved_layout = {name: tuple(span) for name, span in saved["layout"].items()}
+    layout = {name: tuple(span) for name, span in meta.layout.items()}
+    if saved_layout != layout:
+        raise ConfigError(f"{where}: state layout {saved_layout} differs from the dataset's {layout}")

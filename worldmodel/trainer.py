@@ -1,0 +1,467 @@
+"""World-model training with warm-up phases and adaptive rollout truncation (paper, Sec. Method).
+
+One *iteration* is ``optim.minibatches_per_iteration`` minibatches of training windows. The phase of an
+iteration comes from :class:`~worldmodel.horizon.TrainingSchedule`:
+
+- ``warmup_single``: single-step prediction; each head is trained on its own bootstrap sample of the
+  training windows (Sec. "Warm-Up Strategy"). The bootstrap is drawn once per run as a count of how
+  often each window occurs in each head's sample, shape (E, num_windows), and enters the loss as a
+  per-(head, window) weight, so all heads still share one backbone pass.
+- ``warmup_full``: full-horizon rollouts; the batch-mean epistemic uncertainty at every forecast step is
+  recorded, so the anchor@k threshold is the median over these iterations of the value at step k.
+- ``main``: the configured rollout horizon (fixed, adaptive truncation, a scripted replay, or RWM-U's
+  full horizon from the start).
+
+Every iteration logs losses, executed rollout length, cumulative rollout steps (the paper's compute
+proxy: one per executed forecast step per iteration, averaged over the iteration's minibatches), training
+FLOPs (analytic, GRU-inclusive, history included; see :mod:`worldmodel.flops`), validation RMSE per
+forecast step, uncertainty per step and wall time. Checkpoints are self-contained and resume exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
+from worldmodel.config import ConfigError, to_dict
+from worldmodel.data import DataConfig, WindowData, load_splits
+from worldmodel.evaluate import chunked, rollout_errors, subset
+from worldmodel.flops import training_flops
+from worldmodel.horizon import ScheduleConfig, TrainingSchedule
+from worldmodel.io import (
+    atomic_torch_save,
+    atomic_write_json,
+    atomic_write_text,
+    provenance,
+    resolve_device,
+    seed_everything,
+)
+from worldmodel.metrics import MetricLogger
+from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, state_loss
+from worldmodel.rollout import autoregressive_rollout
+from worldmodel.thresholds import estimator_key, lookup_threshold
+
+
+@dataclass
+class OptimConfig:
+    """Optimizer and minibatching."""
+
+    lr: float = 1e-3
+    """Adam learning rate."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+    grad_clip: float = 1.0
+    """Global gradient-norm clip (0 disables)."""
+    batch_size: int = 1024
+    """Windows per minibatch (B)."""
+    minibatches_per_iteration: int = 20
+    """Minibatches in one training iteration."""
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "minibatches_per_iteration"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"optim.{name} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ConfigError(f"optim.lr must be > 0, got {self.lr}")
+
+
+@dataclass
+class LossConfig:
+    """Loss terms; keys of the loss dict match these weights."""
+
+    state: Literal["nll", "mse"] = "nll"
+    """Gaussian negative log-likelihood (true NLL, with the log-std terms) or mean squared error."""
+    termination_weight: float = 1.0
+    """Weight of the termination head's BCE (when the dataset has termination)."""
+    contact_weight: float = 1.0
+    """Weight of the contact head's BCE (when the dataset has contacts)."""
+
+
+@dataclass
+class LogConfig:
+    """Validation, logging and checkpoints."""
+
+    eval_interval: int = 1
+    """Validate every this many iterations (and at the last)."""
+    val_windows: int = 1024
+    """Validation windows evaluated (a fixed subset, the same every time); 0 = all."""
+    checkpoint_interval: int = 10
+    """Write ``checkpoint.pt`` every this many iterations (and at the last)."""
+    tensorboard: bool = True
+    """Write TensorBoard events beside ``metrics.jsonl``."""
+
+
+@dataclass
+class TrainConfig:
+    """A world-model training run: ``mopo train-wm --config configs/ant/wm_adaptive.yaml [key=value ...]``."""
+
+    data: DataConfig = field(default_factory=DataConfig)
+    """Dataset, split, windows and normalization."""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """Network and uncertainty estimator."""
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    """Warm-up phases and rollout-horizon mode."""
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    """Optimizer and minibatching."""
+    loss: LossConfig = field(default_factory=LossConfig)
+    """Loss terms."""
+    log: LogConfig = field(default_factory=LogConfig)
+    """Validation, logging and checkpoints."""
+    run_dir: str = "runs/wm"
+    """Output folder: checkpoint.pt, metrics.jsonl, TensorBoard events, calibration.json."""
+    seed: int = 0
+    """Seeds every random generator of the run (bootstrap, minibatches, init, dropout)."""
+    device: str = "auto"
+    """``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``."""
+
+
+RESUMABLE_CHANGES = ("run_dir", "device", "log.", "schedule.iterations")
+"""Config keys that may differ between a checkpoint and the run resuming it."""
+
+ProgressCallback = Callable[[dict[str, Any]], None]
+
+
+class Trainer:
+    """Trains a :class:`WorldModel` from a config; resumable from its checkpoint.
+
+    Args:
+        config: The run config.
+        progress: Optional callback receiving each iteration's summary (the CLI draws a progress bar).
+    """
+
+    def __init__(self, config: TrainConfig, progress: ProgressCallback | None = None) -> None:
+        self.config = config
+        self.progress = progress
+        self.device = resolve_device(config.device)
+        self.generator = seed_everything(config.seed)
+        self.dataset, self.normalizer, self.train_windows, self.val_windows = load_splits(config.data, self.device)
+        meta = self.dataset.meta
+        self.model = WorldModel(
+            config.model, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination
+        ).to(self.device)
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
+        )
+        self.schedule = TrainingSchedule(config.schedule, config.data.forecast, estimator_key(config.model))
+        if config.schedule.mode == "adaptive" and config.schedule.threshold is None:
+            self.schedule = self.schedule.with_threshold(resolve_threshold(config))
+        self.bootstrap_counts = self._draw_bootstrap()
+        self.val_ids = subset(self.val_windows.num_windows, config.log.val_windows, config.seed + 1)
+        self.iteration = 0
+        self.cumulative_rollout_steps = 0.0
+        self.cumulative_flops = 0.0
+        self.elapsed_seconds = 0.0
+        self.warmup_uncertainty: list[list[float]] = []
+        self.rollout_lengths: list[float] = []
+        self.run_dir = Path(config.run_dir)
+
+    # ----------------------------------------------------------------------------------------------------
+    # setup
+
+    def _draw_bootstrap(self) -> torch.Tensor:
+        """Per-head bootstrap counts over training windows, shape (E, num_windows), drawn from the seed."""
+        rng = np.random.default_rng(self.config.seed)
+        num_windows = self.train_windows.num_windows
+        members = self.model.num_members
+        counts = np.stack(
+            [np.bincount(rng.integers(0, num_windows, num_windows), minlength=num_windows) for _ in range(members)]
+        )
+        return torch.as_tensor(counts, dtype=torch.float32, device=self.device)
+
+    # ----------------------------------------------------------------------------------------------------
+    # one iteration
+
+    def _minibatch_loss(
+        self, windows: WindowData, ids: np.ndarray, max_steps: int, should_stop, bootstrap: bool, record: bool
+    ) -> tuple[dict[str, torch.Tensor], int, list[float]]:
+        batch = windows.batch(ids)
+        weights = None
+        if bootstrap:
+            weights = self.bootstrap_counts[:, torch.as_tensor(ids, device=self.device)]
+        terms: dict[str, list[torch.Tensor]] = {}
+        loss_config = self.config.loss
+
+        def on_step(step: int, prediction, target_row: int) -> None:
+            target = batch.states[:, target_row]
+            step_terms = {"state": state_loss(prediction, target, loss_config.state, weights)}
+            step_terms.update(
+                auxiliary_losses(
+                    prediction,
+                    None if batch.terminated is None else batch.terminated[:, target_row],
+                    None if batch.contacts is None else batch.contacts[:, target_row],
+                )
+            )
+            for name, value in step_terms.items():
+                terms.setdefault(name, []).append(value)
+
+        stats = autoregressive_rollout(
+            self.model,
+            batch.states,
+            batch.actions,
+            self.config.data.history,
+            max_steps,
+            should_stop=should_stop,
+            on_step=on_step,
+            record_uncertainty=record,
+        )
+        losses = {name: torch.stack(values).mean() for name, values in terms.items()}
+        return losses, stats.executed_steps, stats.batch_uncertainty
+
+    def _loss_weight(self, name: str) -> float:
+        return {
+            "state": 1.0,
+            "termination": self.config.loss.termination_weight,
+            "contacts": self.config.loss.contact_weight,
+        }[name]
+
+    def train_iteration(self) -> dict[str, float]:
+        """Runs one iteration (minibatches, then validation when due) and returns its metrics."""
+        start = time.perf_counter()
+        plan = self.schedule.plan(self.iteration)
+        horizon = plan.horizon
+        record = horizon.needs_uncertainty or plan.phase == "warmup_full"
+        self.model.train()
+        executed, loss_sums = [], {}
+        step_uncertainty = np.zeros(self.config.data.forecast)
+        step_counts = np.zeros(self.config.data.forecast)
+        history = self.config.data.history
+        batch_size = self.config.optim.batch_size
+        flops = 0.0
+        for _ in range(self.config.optim.minibatches_per_iteration):
+            ids = torch.randint(0, self.train_windows.num_windows, (batch_size,), generator=self.generator).numpy()
+            losses, steps, uncertainty = self._minibatch_loss(
+                self.train_windows, ids, horizon.max_steps, horizon.should_stop, plan.bootstrap, record
+            )
+            total = sum(self._loss_weight(name) * value for name, value in losses.items())
+            self.optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            if self.config.optim.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip)
+            self.optimizer.step()
+            executed.append(steps)
+            for name, value in losses.items():
+                loss_sums[name] = loss_sums.get(name, 0.0) + float(value.detach())
+            step_uncertainty[: len(uncertainty)] += uncertainty
+            step_counts[: len(uncertainty)] += 1
+            flops += training_flops(self.model, batch_size, history, steps)
+        count = len(executed)
+        rollout_length = float(np.mean(executed))
+        self.rollout_lengths.append(rollout_length)
+        self.cumulative_rollout_steps += rollout_length
+        self.cumulative_flops += flops
+        mean_uncertainty = np.divide(
+            step_uncertainty, step_counts, out=np.full_like(step_uncertainty, np.nan), where=step_counts > 0
+        )
+        if plan.phase == "warmup_full":
+            self.warmup_uncertainty.append(mean_uncertainty.tolist())
+        self.iteration += 1
+        metrics = {f"world_model/loss_{name}": value / count for name, value in loss_sums.items()}
+        metrics.update(
+            {
+                "world_model/rollout_length": rollout_length,
+                "world_model/cumulative_rollout_steps": self.cumulative_rollout_steps,
+                "world_model/cumulative_flops": self.cumulative_flops,
+                "world_model/phase": float(plan.phase_index),
+            }
+        )
+        for step in range(len(mean_uncertainty)):
+            if step_counts[step] > 0:
+                metrics[f"world_model/train_epistemic/step_{step + 1:02d}"] = mean_uncertainty[step]
+        last = self.iteration == self.schedule.total_iterations
+        if self.iteration % self.config.log.eval_interval == 0 or last:
+            metrics.update(self.validate())
+        self.elapsed_seconds += time.perf_counter() - start
+        metrics["world_model/wall_time_s"] = self.elapsed_seconds
+        return metrics
+
+    def validate(self) -> dict[str, float]:
+        """Validation RMSE (normalized units) and uncertainty per forecast step, full horizon, no truncation."""
+        history, horizon = self.config.data.history, self.config.data.forecast
+        batches = (self.val_windows.batch(ids) for ids in chunked(self.val_ids, self.config.optim.batch_size))
+        errors = rollout_errors(self.model, batches, history, horizon, self.dataset.meta.layout)
+        metrics = {
+            "world_model/val_rmse_mean": float(errors.rmse.mean()),
+            "world_model/val_rmse_last": float(errors.rmse[-1]),
+            "world_model/val_epistemic_mean": float(errors.epistemic.mean()),
+        }
+        for step in range(horizon):
+            metrics[f"world_model/val_rmse/step_{step + 1:02d}"] = float(errors.rmse[step])
+            metrics[f"world_model/val_epistemic/step_{step + 1:02d}"] = float(errors.epistemic[step])
+            metrics[f"world_model/val_aleatoric/step_{step + 1:02d}"] = float(errors.aleatoric[step])
+        return metrics
+
+    # ----------------------------------------------------------------------------------------------------
+    # the run
+
+    def fit(self) -> dict[str, float]:
+        """Trains until the schedule's last iteration, resuming where a checkpoint left off."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        metrics: dict[str, float] = {}
+        total = self.schedule.total_iterations
+        with MetricLogger.to_folder(self.run_dir, tensorboard=self.config.log.tensorboard) as logger:
+            while self.iteration < total:
+                metrics = self.train_iteration()
+                logger.log(self.iteration, metrics)
+                if self.iteration % self.config.log.checkpoint_interval == 0 or self.iteration == total:
+                    self.save_checkpoint(self.run_dir / "checkpoint.pt")
+                if self.progress is not None:
+                    self.progress(
+                        {
+                            "iteration": self.iteration,
+                            "total": total,
+                            "phase": self.schedule.plan(self.iteration - 1).phase,
+                            **metrics,
+                        }
+                    )
+        self.write_calibration()
+        return metrics
+
+    def calibration(self) -> dict[str, float]:
+        """anchor@k thresholds: median over the full-horizon warm-up iterations of the uncertainty at step k."""
+        if not self.warmup_uncertainty:
+            return {}
+        table = np.asarray(self.warmup_uncertainty)
+        return {f"anchor@{k}": float(np.median(table[:, k - 1])) for k in range(1, table.shape[1] + 1)}
+
+    def write_calibration(self) -> None:
+
+        thresholds = self.calibration()
+        if thresholds:
+            atomic_write_json(
+                self.run_dir / "calibration.json",
+                {
+                    "estimator": self.schedule.estimator_key,
+                    "iterations": len(self.warmup_uncertainty),
+                    "thresholds": thresholds,
+                    "provenance": provenance(to_dict(self.config), self.config.seed),
+                },
+            )
+
+    # ----------------------------------------------------------------------------------------------------
+    # checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "config": to_dict(self.config),
+            "model_config": to_dict(self.config.model),
+            "model": self.model.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "dataset_meta": dataclasses.asdict(self.dataset.meta),
+            "iteration": self.iteration,
+            "optimizer": self.optimizer.state_dict(),
+            "rng": {
+                "generator": self.generator.get_state(),
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            },
+            "counters": {
+                "cumulative_rollout_steps": self.cumulative_rollout_steps,
+                "cumulative_flops": self.cumulative_flops,
+                "elapsed_seconds": self.elapsed_seconds,
+            },
+            "warmup_uncertainty": self.warmup_uncertainty,
+            "rollout_lengths": self.rollout_lengths,
+            "provenance": provenance(to_dict(self.config), self.config.seed),
+        }
+
+    def save_checkpoint(self, path: str | Path) -> Path:
+        return atomic_torch_save(path, self.state_dict())
+
+    def resume_if_possible(self) -> bool:
+        """Continues from ``run_dir/checkpoint.pt`` when it exists; returns whether it did.
+
+        Where the run folder moved, the device changed, logging changed or ``schedule.iterations`` grew,
+        training resumes; any other change to the config is refused.
+
+        Raises:
+            ConfigError: If the checkpoint was written for other data or by a different config (keys named).
+        """
+        path = self.run_dir / "checkpoint.pt"
+        if not path.exists():
+            return False
+        state = load_checkpoint(path, self.device)
+        check_checkpoint_fits(state, self.dataset.meta, str(path))
+        saved, current = _flatten(state["config"]), _flatten(to_dict(self.config))
+        changed = sorted(
+            key
+            for key in saved.keys() | current.keys()
+            if saved.get(key) != current.get(key) and not key.startswith(RESUMABLE_CHANGES)
+        )
+        if changed:
+            raise ConfigError(
+                f"{path} was written with a different config (changed: {changed}); "
+                "use a new run_dir or the same config to resume"
+            )
+        self.load_state_dict(state, str(path))
+        _drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
+        return True
+
+    def load_state_dict(self, state: dict[str, Any], where: str = "checkpoint") -> None:
+        """Restores a checkpoint written by :meth:`save_checkpoint` for this run's dataset and model."""
+        check_checkpoint_fits(state, self.dataset.meta, where)
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.iteration = int(state["iteration"])
+        self.generator.set_state(state["rng"]["generator"])
+        torch.set_rng_state(state["rng"]["torch"])
+        if state["rng"]["cuda"] is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+        counters = state["counters"]
+        self.cumulative_rollout_steps = counters["cumulative_rollout_steps"]
+        self.cumulative_flops = counters["cumulative_flops"]
+        self.elapsed_seconds = counters["elapsed_seconds"]
+        self.warmup_uncertainty = [list(row) for row in state["warmup_uncertainty"]]
+        self.rollout_lengths = list(state["rollout_lengths"])
+
+
+def resolve_threshold(config: TrainConfig) -> float:
+    """The adaptive threshold T: ``schedule.threshold``, else the frozen one in ``schedule.threshold_file``.
+
+    Raises:
+        ConfigError: If neither is set, or the file lacks this estimator's anchor.
+    """
+    schedule = config.schedule
+    if schedule.threshold is not None:
+        return schedule.threshold
+    if schedule.threshold_file is None:
+        raise ConfigError(
+            "schedule.mode=adaptive needs a threshold T: set schedule.threshold=<value> or "
+            "schedule.threshold_file=<thresholds.yaml written by mopo calibrate> (with schedule.anchor=k)"
+        )
+    return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor)
+
+
+def _drop_rows_after(path: Path, iteration: int) -> None:
+    """Removes metric rows logged after ``iteration`` (they are recomputed on resume)."""
+    if not path.exists():
+        return
+
+    kept = [line for line in path.read_text().splitlines() if _row_step(line) <= iteration]
+    atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
+def _row_step(line: str) -> int:
+    try:
+        return int(json.loads(line)["step"])
+    except (ValueError, KeyError, TypeError):
+        return 1 << 62
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat

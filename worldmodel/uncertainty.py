@@ -1,0 +1,52 @@
+"""Uncertainty of a :class:`~worldmodel.model.Prediction` (paper, Method: Epistemic Uncertainty Estimation).
+
+Members are ensemble heads or MC-Dropout passes; both arrive as ``(E, B, D)``, so one code path serves both.
+The reductions are defined here once and used everywhere (trainer truncation, metrics, imagination penalty):
+
+- over members: *population* variance (``unbiased=False``, divide by E), the spread of the E means themselves;
+- over state dims: the **mean** over D (so thresholds do not scale with the state dimension);
+- over the batch: the **mean** over B (:func:`batch_uncertainty`), the quantity adaptive truncation tests
+  against its threshold T.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from worldmodel.model import Prediction
+
+
+def epistemic(prediction: Prediction) -> Tensor:
+    """Disagreement of the members: population variance over E of the means, mean over D.
+
+    Args:
+        prediction: Members' means (E, B, D).
+
+    Returns:
+        (B,).
+    """
+    return prediction.mean.var(dim=0, unbiased=False).mean(dim=-1)
+
+
+def aleatoric(prediction: Prediction) -> Tensor:
+    """Predicted noise: mean over members and state dims of the predicted variance ``exp(2 log_std)``.
+
+    Returns:
+        (B,).
+    """
+    return torch.exp(2.0 * prediction.log_std).mean(dim=(0, 2))
+
+
+def batch_uncertainty(uncertainty: Tensor) -> Tensor:
+    """Mean over the batch of a per-sample uncertainty (B,) -> scalar tensor (still on its device)."""
+    return uncertainty.mean()
+
+
+def max_predicted_std(prediction: Prediction) -> Tensor:
+    """MOPO penalty: max over members of the Euclidean norm over D of the predicted std.
+
+    Returns:
+        (B,).
+    """
+    return torch.linalg.vector_norm(torch.exp(prediction.log_std), dim=-1).amax(dim=0)
