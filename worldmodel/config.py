@@ -196,8 +196,8 @@ def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
 def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Reads a YAML mapping, with errors that name the file.
 
-    A top-level ``base: other.yaml`` (relative to this file) is read first and this file's keys are
-    merged over it, so variants of a config state only what differs.
+    A top-level ``base: other.yaml`` (relative to this file), or a list of them merged in order, is read
+    first and this file's keys are merged over it, so variants of a config state only what differs.
 
     Raises:
         ConfigError: If the file is missing, is not valid YAML, or is not a mapping.
@@ -213,16 +213,21 @@ def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path}: expected a mapping at the top level, got {type(data).__name__}")
-    base = data.pop("base", None)
-    if base is None:
+    bases = data.pop("base", None)
+    if bases is None:
         return data
-    if not isinstance(base, str):
-        raise ConfigError(f"config file {path}: 'base' must be a path to another YAML file, got {base!r}")
+    if isinstance(bases, str):
+        bases = [bases]
+    if not isinstance(bases, list) or not all(isinstance(b, str) for b in bases):
+        raise ConfigError(f"config file {path}: 'base' must be a YAML path or a list of them, got {bases!r}")
     seen = (*_seen, path.resolve())
-    base_path = (path.parent / base).resolve()
-    if base_path in seen:
-        raise ConfigError(f"config file {path}: 'base: {base}' makes a cycle of includes")
-    return merge(read_yaml(base_path, seen), data)
+    merged: dict[str, Any] = {}
+    for base in bases:
+        base_path = (path.parent / base).resolve()
+        if base_path in seen:
+            raise ConfigError(f"config file {path}: 'base: {base}' makes a cycle of includes")
+        merged = merge(merged, read_yaml(base_path, seen))
+    return merge(merged, data)
 
 
 def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:

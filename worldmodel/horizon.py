@@ -162,6 +162,9 @@ class ScheduleConfig:
     """anchor@k of the frozen threshold looked up in ``threshold_file`` (the paper's default is anchor@2)."""
     scripted_lengths: list[int] = field(default_factory=list)
     """``scripted``: recorded rollout length per absolute iteration (warm-up included)."""
+    scripted_from: str | None = None
+    """``scripted`` without ``scripted_lengths``: a run folder whose ``metrics.jsonl`` rollout lengths are replayed
+    (each iteration's executed length, rounded), e.g. an adaptive anchor@2 run of the same seed."""
     bootstrap_in_full_warmup: bool = False
     """Whether bootstrap weights also apply in the full-horizon warm-up (paper: bootstrap *single-step* warm-up)."""
 

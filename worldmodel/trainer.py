@@ -45,7 +45,7 @@ from worldmodel.io import (
     resolve_device,
     seed_everything,
 )
-from worldmodel.metrics import MetricLogger
+from worldmodel.metrics import MetricLogger, read_jsonl
 from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, state_loss
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.thresholds import estimator_key, lookup_threshold
@@ -151,9 +151,7 @@ class Trainer:
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
         )
-        self.schedule = TrainingSchedule(config.schedule, config.data.forecast, estimator_key(config.model))
-        if config.schedule.mode == "adaptive" and config.schedule.threshold is None:
-            self.schedule = self.schedule.with_threshold(resolve_threshold(config))
+        self.schedule = TrainingSchedule(resolve_schedule(config), config.data.forecast, estimator_key(config.model))
         self.bootstrap_counts = self._draw_bootstrap()
         self.val_ids = subset(self.val_windows.num_windows, config.log.val_windows, config.seed + 1)
         self.iteration = 0
@@ -422,6 +420,40 @@ class Trainer:
         self.elapsed_seconds = counters["elapsed_seconds"]
         self.warmup_uncertainty = [list(row) for row in state["warmup_uncertainty"]]
         self.rollout_lengths = list(state["rollout_lengths"])
+
+
+def resolve_schedule(config: TrainConfig) -> ScheduleConfig:
+    """The schedule with what it refers to filled in: the adaptive threshold and a scripted recording.
+
+    Raises:
+        ConfigError: If an adaptive run has no threshold or a scripted run no recording.
+    """
+    schedule = config.schedule
+    if schedule.mode == "adaptive" and schedule.threshold is None:
+        schedule = dataclasses.replace(schedule, threshold=resolve_threshold(config))
+    if schedule.mode == "scripted" and not schedule.scripted_lengths:
+        if schedule.scripted_from is None:
+            raise ConfigError(
+                "schedule.mode=scripted needs schedule.scripted_lengths=[...] or schedule.scripted_from=<run folder>"
+            )
+        schedule = dataclasses.replace(schedule, scripted_lengths=recorded_lengths(schedule.scripted_from))
+    return schedule
+
+
+def recorded_lengths(run_dir: str | Path) -> list[int]:
+    """Per-iteration executed rollout lengths of a finished run, rounded to whole steps.
+
+    Raises:
+        ConfigError: If the run has no ``metrics.jsonl`` with rollout lengths.
+    """
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise ConfigError(f"schedule.scripted_from: {path} does not exist; point it at a finished train-wm run")
+    rows = sorted(read_jsonl(path), key=lambda row: row["step"])
+    lengths = [max(1, round(row["world_model/rollout_length"])) for row in rows if "world_model/rollout_length" in row]
+    if not lengths:
+        raise ConfigError(f"schedule.scripted_from: {path} holds no world_model/rollout_length rows")
+    return lengths
 
 
 def resolve_threshold(config: TrainConfig) -> float:

@@ -75,6 +75,9 @@ def test_base_include_merges_and_detects_cycles(tmp_path):
     (tmp_path / "base.yaml").write_text("rate: 2\ninner:\n  size: 3\n")
     (tmp_path / "child.yaml").write_text("base: base.yaml\ninner:\n  mode: b\n")
     assert load_config(Outer, tmp_path / "child.yaml") == Outer(inner=Inner(size=3, mode="b"), rate=2.0)
+    (tmp_path / "mixin.yaml").write_text("inner:\n  size: 9\n")
+    (tmp_path / "both.yaml").write_text("base: [child.yaml, mixin.yaml]\nrate: 3\n")
+    assert load_config(Outer, tmp_path / "both.yaml") == Outer(inner=Inner(size=9, mode="b"), rate=3.0)
     (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
     with pytest.raises(ConfigError, match="cycle"):
         load_config(Outer, tmp_path / "loop.yaml")

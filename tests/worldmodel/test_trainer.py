@@ -96,6 +96,25 @@ def test_adaptive_truncation_bounds(dataset_path: Path, tmp_path: Path, threshol
     assert trainer.rollout_lengths[5:] == [expected] * 3
 
 
+def test_scripted_replays_a_recorded_adaptive_run(dataset_path: Path, tmp_path: Path) -> None:
+    adaptive = Trainer(
+        tiny_config(dataset_path, tmp_path / "adaptive", "schedule.mode=adaptive", "schedule.threshold=0.3")
+    )
+    adaptive.fit()
+    scripted = Trainer(
+        tiny_config(
+            dataset_path,
+            tmp_path / "scripted",
+            "schedule.mode=scripted",
+            f"schedule.scripted_from={tmp_path / 'adaptive'}",
+        )
+    )
+    scripted.fit()
+    assert scripted.rollout_lengths == [round(length) for length in adaptive.rollout_lengths]
+    with pytest.raises(ConfigError, match="scripted_from"):
+        Trainer(tiny_config(dataset_path, tmp_path / "x", "schedule.mode=scripted"))
+
+
 def test_single_step_warmup_learns_the_linear_system(dataset_path: Path, tmp_path: Path) -> None:
     config = tiny_config(
         dataset_path,

@@ -1,0 +1,140 @@
+"""The ``mopo`` command: one subcommand per pipeline stage, each a YAML config plus ``key=value`` overrides.
+
+Examples::
+
+    mopo collect --config configs/ant/collect.yaml
+    mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=data/ant_quick
+    mopo eval-wm runs/wm_adaptive runs/wm_fixed32 --out runs/eval
+    mopo calibrate --config configs/ant/wm_fixed32_quick.yaml seeds=3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from worldmodel.config import ConfigError, load_config
+
+
+def _progress_bar(total: int, description: str, fields: Callable[[dict[str, Any]], dict[str, Any]]):
+    """A tqdm bar fed by a library progress callback (library code never prints)."""
+    bar = tqdm(total=total, desc=description, unit="it", dynamic_ncols=True)
+
+    def update(info: dict[str, Any]) -> None:
+        bar.n = int(info.get("iteration", bar.n))
+        bar.set_postfix(fields(info), refresh=False)
+        bar.refresh()
+
+    return bar, update
+
+
+def _run_collect(args: argparse.Namespace) -> int:
+    from envs.collect import CollectConfig, TqdmProgress, collect
+
+    config = load_config(CollectConfig, args.config, args.overrides)
+    progress = TqdmProgress(config.iterations * config.num_envs * config.num_steps_per_env, desc="collect")
+    try:
+        summary = collect(config, progress=progress)
+    finally:
+        progress.close()
+    from worldmodel.dataset import TrajectoryDataset
+
+    summary["dataset_summary"] = TrajectoryDataset.open(summary["dataset"]).summary()
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _run_train_wm(args: argparse.Namespace) -> int:
+    from worldmodel.trainer import TrainConfig, Trainer
+
+    config = load_config(TrainConfig, args.config, args.overrides)
+    bar, update = _progress_bar(
+        1,
+        "train-wm",
+        lambda info: {
+            "phase": info.get("phase"),
+            "h": f"{info.get('world_model/rollout_length', 0.0):.1f}",
+            "val_rmse": f"{info.get('world_model/val_rmse_mean', float('nan')):.3f}",
+        },
+    )
+    trainer = Trainer(config, progress=update)
+    bar.total = trainer.schedule.total_iterations
+    resumed = trainer.resume_if_possible()
+    if resumed:
+        bar.write(f"resuming {config.run_dir} at iteration {trainer.iteration}")
+    with bar:
+        metrics = trainer.fit()
+    keys = ("world_model/val_rmse_mean", "world_model/cumulative_rollout_steps", "world_model/wall_time_s")
+    print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
+    return 0
+
+
+def _run_eval_wm(args: argparse.Namespace) -> int:
+    from worldmodel.evaluate import EvalConfig, evaluate_runs
+
+    config = load_config(EvalConfig, args.config, args.overrides)
+    report = evaluate_runs(config)
+    table = {
+        name: {
+            "rmse_32": result["short"]["rmse_mean"],
+            f"rmse_{config.long_horizon}": (result.get("long") or {}).get("rmse_mean"),
+        }
+        for name, result in report["results"].items()
+    }
+    print(json.dumps({"out": config.out, "rmse (mean over steps)": table}, indent=2))
+    return 0
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from worldmodel.calibrate import CalibrateConfig, calibrate
+
+    config = load_config(CalibrateConfig, args.config, args.overrides)
+    bar, update = _progress_bar(
+        1, "calibrate", lambda info: {"phase": info.get("phase"), "seed_iteration": info.get("iteration")}
+    )
+    with bar:
+        entry = calibrate(config, progress=update)
+    print(json.dumps({"output": config.output, "thresholds": entry["thresholds"]}, indent=2))
+    return 0
+
+
+COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
+    "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
+    "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
+    "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
+    "calibrate": ("anchor@k thresholds from warm-up runs, written to a frozen-thresholds YAML", _run_calibrate),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mopo", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_text, _) in COMMANDS.items():
+        command = sub.add_parser(name, help=help_text, description=help_text)
+        command.add_argument("--config", type=Path, default=None, help="YAML config (see configs/)")
+        command.add_argument("overrides", nargs="*", help="key=value overrides, e.g. optim.lr=3e-4")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mopo`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command][1](args)
+    except (ConfigError, ValueError, FileNotFoundError) as error:
+        print(f"mopo {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mopo {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
