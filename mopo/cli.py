@@ -4,8 +4,12 @@ Examples::
 
     mopo collect --config configs/ant/collect.yaml
     mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=data/ant_quick
-    mopo eval-wm runs/wm_adaptive runs/wm_fixed32 --out runs/eval
-    mopo calibrate --config configs/ant/wm_fixed32_quick.yaml seeds=3
+    mopo eval-wm runs=[runs/wm/ant_adaptive_quick,runs/wm/ant_fixed32_quick] out=runs/eval
+    mopo calibrate --config configs/ant/calibrate_quick.yaml
+    mopo train-policy --config configs/ant/mopo_quick.yaml lambda=1.0
+    mopo evaluate policy=runs/mopo/ant_quick
+    mopo sweep --config configs/ant/sweep_quick.yaml lambdas=[0,1,5] seeds=1
+    mopo pipeline --config configs/ant/quick.yaml
 """
 
 from __future__ import annotations
@@ -104,11 +108,82 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_train_policy(args: argparse.Namespace) -> int:
+    from mopo.train import load_mopo_config, train_policy
+
+    config = load_mopo_config(args.config, args.overrides)
+    bar, update = _progress_bar(
+        config.iterations,
+        "train-policy",
+        lambda info: {
+            "imagined": f"{info.get('imagination/episode_return', float('nan')):.1f}",
+            "sim": f"{info.get('sim/return', float('nan')):.1f}",
+        },
+    )
+    with bar:
+        summary = train_policy(config, progress=update)
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from mopo.evaluate import evaluate_policy, load_evaluate_config
+
+    report = evaluate_policy(load_evaluate_config(args.config, args.overrides))
+    keys = ("imagined", "simulated", "gap")
+    print(json.dumps({"out": report["out"], **{key: report[key] for key in keys}}, indent=2, default=str))
+    return 0
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from mopo.sweep import load_sweep_config, run_sweep
+
+    sweep, cell = load_sweep_config(args.config, args.overrides)
+    total = len(sweep.lambdas) * sweep.seeds
+    bar = tqdm(total=total, desc="sweep", unit="cell", dynamic_ncols=True)
+
+    def update(info: dict[str, Any]) -> None:
+        if "cell" in info:
+            bar.n = info["cell"]
+            bar.set_postfix({"lambda": info["lambda"], "seed": info["seed"]}, refresh=True)
+        elif "iteration" in info:
+            bar.set_postfix_str(f"it {info['iteration']}/{info['total']}", refresh=True)
+
+    with bar:
+        result = run_sweep(sweep, cell, progress=update)
+        bar.n = total
+    print(Path(result["report"]["table"]).read_text())
+    print(json.dumps(result["report"], indent=2))
+    return 0
+
+
+def _run_pipeline(args: argparse.Namespace) -> int:
+    from mopo.pipeline import PipelineConfig, run_pipeline
+
+    config = load_config(PipelineConfig, args.config, args.overrides)
+    bar = tqdm(desc="pipeline", dynamic_ncols=True, bar_format="{desc}: {postfix} [{elapsed}]")
+
+    def update(stage: str, info: dict[str, Any]) -> None:
+        shown = {key: info[key] for key in ("iteration", "iterations", "total", "cell", "lambda") if key in info}
+        bar.set_description_str(f"pipeline [{stage}]")
+        bar.set_postfix(shown, refresh=True)
+
+    with bar:
+        summary = run_pipeline(config, progress=update)
+    print(Path(summary["report"]).read_text())
+    print(json.dumps({"report": summary["report"], "timings": summary["timings"]}, indent=2))
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
     "calibrate": ("anchor@k thresholds from warm-up runs, written to a frozen-thresholds YAML", _run_calibrate),
+    "train-policy": ("MOPO-PPO: rsl-rl PPO in the world model on r - lambda * u", _run_train_policy),
+    "evaluate": ("a policy in MuJoCo and in imagination from the same held-out starts", _run_evaluate),
+    "sweep": ("lambda x seed grid of train-policy + evaluate, resumable, with tables and plots", _run_sweep),
+    "pipeline": ("collect -> world model -> lambda sweep -> evaluation -> report, resumable", _run_pipeline),
 }
 
 

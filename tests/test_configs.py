@@ -13,29 +13,34 @@ from worldmodel.trainer import TrainConfig, resolve_schedule
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
-def schema_for(path: Path) -> type | None:
+def load_any(path: Path) -> object:
+    """Loads a config file with the loader of its command (chosen by the file name)."""
     from envs.collect import CollectConfig
+    from mopo.pipeline import PipelineConfig
+    from mopo.sweep import load_sweep_config
+    from mopo.train import load_mopo_config
 
-    prefixes = {"collect": CollectConfig, "wm_": TrainConfig, "calibrate": CalibrateConfig}
-    for prefix, schema in prefixes.items():
+    loaders = {
+        "collect": lambda p: load_config(CollectConfig, p),
+        "wm_": lambda p: load_config(TrainConfig, p),
+        "calibrate": lambda p: load_config(CalibrateConfig, p),
+        "mopo": load_mopo_config,
+        "sweep": load_sweep_config,
+        "quick": lambda p: load_config(PipelineConfig, p),
+    }
+    for prefix, loader in loaders.items():
         if path.name.startswith(prefix):
-            return schema
-    try:
-        from mopo.train import MopoConfig
-        from mopo.pipeline import PipelineConfig
-        from mopo.sweep import SweepConfig
-    except ImportError:
-        return None
-    return {"mopo": MopoConfig, "sweep": SweepConfig, "pipeline": PipelineConfig}.get(path.stem.split("_")[0])
+            return loader(path)
+    raise AssertionError(f"no loader known for {path}; add it to load_any")
 
 
-@pytest.mark.parametrize("path", sorted(CONFIGS.rglob("*.yaml")), ids=lambda p: str(p.relative_to(CONFIGS)))
+CONFIG_FILES = sorted(p for p in CONFIGS.rglob("*.yaml") if not p.name.startswith("thresholds"))
+"""Every config file; frozen-thresholds files are data written by mopo calibrate (tests/worldmodel checks them)."""
+
+
+@pytest.mark.parametrize("path", CONFIG_FILES, ids=lambda p: str(p.relative_to(CONFIGS)))
 def test_config_loads(path: Path) -> None:
-    if path.name.startswith("thresholds"):
-        pytest.skip("thresholds files are data written by mopo calibrate, not configs")
-    schema = schema_for(path)
-    assert schema is not None, f"no schema known for {path}; add it to schema_for"
-    config = load_config(schema, path)
+    config = load_any(path)
     if isinstance(config, TrainConfig) and config.schedule.mode != "adaptive" and config.schedule.mode != "scripted":
         resolve_schedule(config)
 

@@ -122,6 +122,12 @@ class TrainConfig:
     """Seeds every random generator of the run (bootstrap, minibatches, init, dropout)."""
     device: str = "auto"
     """``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``."""
+    torch_threads: int = 0
+    """CPU threads for torch (``torch.set_num_threads``); 0 keeps torch's default."""
+
+    def __post_init__(self) -> None:
+        if self.torch_threads < 0:
+            raise ConfigError(f"torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
 
 
 RESUMABLE_CHANGES = ("run_dir", "device", "log.", "schedule.iterations")
@@ -141,6 +147,8 @@ class Trainer:
     def __init__(self, config: TrainConfig, progress: ProgressCallback | None = None) -> None:
         self.config = config
         self.progress = progress
+        if config.torch_threads > 0:
+            torch.set_num_threads(config.torch_threads)
         self.device = resolve_device(config.device)
         self.generator = seed_everything(config.seed)
         self.dataset, self.normalizer, self.train_windows, self.val_windows = load_splits(config.data, self.device)

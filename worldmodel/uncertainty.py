@@ -26,7 +26,10 @@ def epistemic(prediction: Prediction) -> Tensor:
     Returns:
         (B,).
     """
-    return prediction.mean.var(dim=0, unbiased=False).mean(dim=-1)
+    means = prediction.mean
+    # Written out rather than ``means.var(dim=0, unbiased=False)``: same value, but torch's CPU var kernel over
+    # the leading dim of a (5, 4096, 105) tensor took 82 ms against 2.3 ms for this (measured on 2 cores).
+    return (means - means.mean(dim=0)).square().mean(dim=0).mean(dim=-1)
 
 
 def aleatoric(prediction: Prediction) -> Tensor:

@@ -18,3 +18,6 @@ log:
   val_windows: 512
   checkpoint_interval: 5
 device: cpu
+# One thread: on 2 cores with anything else running, torch's 2 intra-op threads made these small
+# matmuls about 15x slower (measured: a 32-step iteration took 3.5 s with 1 thread, 45 s with 2).
+torch_threads: 1

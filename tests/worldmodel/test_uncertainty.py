@@ -38,4 +38,5 @@ def test_max_predicted_std_is_max_over_members_of_norm() -> None:
 
 def test_identical_members_have_zero_epistemic() -> None:
     mean = torch.randn(1, 3, 4).expand(5, 3, 4)
-    assert torch.equal(epistemic(Prediction(mean, torch.zeros(5, 3, 4))), torch.zeros(3))
+    # Zero up to float rounding of the member mean (5 identical float32 values).
+    torch.testing.assert_close(epistemic(Prediction(mean, torch.zeros(5, 3, 4))), torch.zeros(3), rtol=0, atol=1e-12)

@@ -1,0 +1,20 @@
+# MOPO-PPO in an Ant world model at paper scale (GPU): 4096 imagined envs, 160-step imagination horizon,
+# reward r - lambda * u with the ensemble's epistemic disagreement u (mopo/train.py, MopoConfig).
+# `mopo train-policy --config configs/ant/mopo.yaml world_model=runs/wm/ant_adaptive lambda=1.0`
+world_model: runs/wm/ant_adaptive
+imagination:
+  num_envs: 4096
+  horizon: 160
+  penalty_lambda: 1.0
+  uncertainty: disagreement
+  prediction: random_head
+  termination: task
+iterations: 1000
+num_steps_per_env: 24
+actor:
+  init_std: 0.5
+sim_eval_interval: 50
+sim_eval_starts: 64
+sim_eval_horizon: 160
+run_dir: runs/mopo/ant
+device: auto

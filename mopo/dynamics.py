@@ -1,0 +1,242 @@
+"""Dynamics backends: one small interface over "something that steps raw states", the simulator or a world model.
+
+The :class:`~mopo.evaluate.SimEvaluator` rolls a policy out on two backends from the same start histories and
+compares them. Everything that is not the dynamics (the policy observation, action clipping, the task reward, the
+bookkeeping of episode ends) lives in the evaluator and is shared by both sides, so a measured gap is model error.
+Running the evaluator with :class:`SimulatorBackend` on both sides is the oracle check: its gap is zero.
+
+A backend speaks raw (de-normalized) task states:
+
+- ``reset(histories) -> state (N, D)``: start every env from the last state of a real history (normalized
+  :class:`~worldmodel.data.Batch` of ``(N, history, D)`` rows, as ``WindowData.rows`` returns them); a world model
+  is warmed on the history, the simulator is put into the last state (``Task.set_state``);
+- ``step(actions (N, A)) -> BackendStep``: the raw next states, which envs terminated (by the backend's own rule;
+  the simulator's is ``Task.terminated``), and the per-step uncertainty ``u`` (0 for the simulator).
+
+After an env terminated, its later steps are meaningless (the simulator freezes it, the imagination resets it);
+the evaluator masks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from envs.task import Task
+from mopo.imagination import ImaginationConfig, ImaginationEnv, data_state_bounds
+from worldmodel.checkpoint import LoadedWorldModel
+from worldmodel.config import ConfigError, from_dict, replace
+from worldmodel.data import Batch, DataConfig, Normalizer, WindowData, load_splits
+from worldmodel.dataset import TrajectoryDataset
+
+
+@dataclass
+class BackendStep:
+    """One step of N envs.
+
+    Attributes:
+        next_state: Raw next states. Shape: (N, D) float32.
+        terminated: The next state is terminal (backend's rule). Shape: (N,) bool.
+        uncertainty: Uncertainty u of the step (0 for the simulator). Shape: (N,) float32.
+        extras: Backend-specific per-env values, each (N,) (the simulator's native reward, ...).
+    """
+
+    next_state: Tensor
+    terminated: Tensor
+    uncertainty: Tensor
+    extras: dict[str, Tensor] = field(default_factory=dict)
+
+
+class DynamicsBackend(Protocol):
+    """Steps N raw task states (module docstring)."""
+
+    name: str
+    num_envs: int
+
+    def reset(self, histories: Batch) -> Tensor:
+        """Starts every env from its history's last state; returns it raw, (N, D)."""
+        ...
+
+    def step(self, actions: Tensor) -> BackendStep:
+        """Applies (N, A) clipped actions."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def action_bounds(task: Task, device: torch.device | str = "cpu") -> tuple[Tensor, Tensor]:
+    """The task's action box (low, high), each (A,) float32, read from its simulator's action space."""
+    env = task.make_env()
+    low = torch.as_tensor(env.action_space.low, dtype=torch.float32, device=device)
+    high = torch.as_tensor(env.action_space.high, dtype=torch.float32, device=device)
+    env.close()
+    return low, high
+
+
+class SimulatorBackend:
+    """N MuJoCo simulators of ``task`` (stepped in a Python loop; MuJoCo is single-env).
+
+    Every :meth:`reset` first resets env i with ``seed + i`` (clearing the simulator's time limit and solver warm
+    start, so an evaluation does not depend on earlier ones), then puts it into the history's last state. An env
+    that terminated is not stepped again; it keeps its terminal state.
+
+    Args:
+        task: The task (simulator factory, ``set_state``, ``terminated``).
+        num_envs: N.
+        normalizer: De-normalizes the histories' last states.
+        seed: Reset seed of env 0.
+        device: Device of the returned tensors.
+    """
+
+    name = "simulator"
+
+    def __init__(
+        self, task: Task, num_envs: int, normalizer: Normalizer, seed: int = 0, device: torch.device | str = "cpu"
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"SimulatorBackend: num_envs must be >= 1, got {num_envs}")
+        self.task = task
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.normalizer = normalizer.to(self.device)
+        self.seed = seed
+        self.envs = [task.make_env() for _ in range(num_envs)]
+        self._state = np.zeros((num_envs, task.state_dim), dtype=np.float64)
+        self._active = np.zeros(num_envs, dtype=bool)
+
+    def reset(self, histories: Batch) -> Tensor:
+        """Puts env i into the raw last state of history i. ``histories.states``: (N, history, D) normalized."""
+        if histories.states.shape[0] != self.num_envs:
+            raise ValueError(
+                f"SimulatorBackend.reset: expected {self.num_envs} histories, got {histories.states.shape[0]}"
+            )
+        start = self.normalizer.denormalize_states(histories.states[:, -1].to(self.device))
+        self._state = start.cpu().numpy().astype(np.float64)
+        for i, env in enumerate(self.envs):
+            env.reset(seed=self.seed + i)
+            self.task.set_state(env, self._state[i])
+        self._active[:] = True
+        return start.clone()
+
+    def step(self, actions: Tensor) -> BackendStep:
+        """Steps the active simulators with ``actions`` (N, A); ``extras["native_reward"]`` is gymnasium's reward."""
+        applied = actions.detach().cpu().numpy().astype(np.float64)
+        native = np.zeros(self.num_envs, dtype=np.float64)
+        for i in np.flatnonzero(self._active):
+            obs, reward, _, _, _ = self.envs[i].step(applied[i])
+            self._state[i] = self.task.state_from_env(self.envs[i], obs)
+            native[i] = reward
+        next_state = torch.as_tensor(self._state, dtype=torch.float32, device=self.device)
+        terminated = self.task.terminated(next_state)
+        self._active &= ~terminated.cpu().numpy()
+        return BackendStep(
+            next_state=next_state,
+            terminated=terminated,
+            uncertainty=torch.zeros(self.num_envs, device=self.device),
+            extras={"native_reward": torch.as_tensor(native, dtype=torch.float32, device=self.device)},
+        )
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class WorldModelBackend:
+    """The world model through an :class:`~mopo.imagination.ImaginationEnv` of N envs (same step code as training).
+
+    Reward and penalty of the env are not used (the evaluator computes the task reward itself); its next state
+    (range-clamped, before any reset), termination (task / learned / out-of-range / non-finite, per its config)
+    and uncertainty are. Before every :meth:`reset` the env is reseeded, so the drawn heads (and samples) are the
+    same in every evaluation.
+
+    Args:
+        config: The imagined environment; ``num_envs`` is replaced by ``num_envs``.
+        world_model: The loaded world model.
+        task: The task.
+        windows: Windows whose segments the env draws from after a termination (those steps are masked).
+        state_bounds: Raw (low, high) (D,) of the training states for the range check.
+        num_envs: N.
+    """
+
+    name = "world_model"
+
+    def __init__(
+        self,
+        config: ImaginationConfig,
+        world_model: LoadedWorldModel,
+        task: Task,
+        windows: WindowData,
+        state_bounds: tuple[np.ndarray, np.ndarray],
+        num_envs: int,
+    ) -> None:
+        self.config = replace(config, num_envs=num_envs)
+        self.env = ImaginationEnv(self.config, world_model, task, windows, state_bounds)
+        self.num_envs = num_envs
+        self.device = self.env.device
+
+    def reset(self, histories: Batch) -> Tensor:
+        """Warms the GRU on each history and returns the raw last states (N, D)."""
+        self.env.reseed(self.config.seed)
+        self.env.reset(histories=histories)
+        return self.env.state.clone()
+
+    def step(self, actions: Tensor) -> BackendStep:
+        _, _, _, extras = self.env.step(actions.to(self.device))
+        return BackendStep(
+            next_state=extras["next_state"],
+            terminated=extras["terminated"],
+            uncertainty=extras["uncertainty"],
+            extras={"raw_reward": extras["raw_reward"]},
+        )
+
+    def describe(self) -> dict:
+        """The imagined environment's description (config, λ, uncertainty kind, world model)."""
+        return self.env.describe()
+
+    def close(self) -> None:
+        """Nothing to release (the env holds tensors only)."""
+
+
+@dataclass
+class ImaginationData:
+    """The world model's dataset split as imagination and evaluation use it.
+
+    Attributes:
+        dataset: The dataset the world model was trained on.
+        train: Training windows (imagination starts by default).
+        val: Validation windows (held-out evaluation starts).
+        state_bounds: Raw (low, high) (D,) of the training states (the imagination's range check).
+    """
+
+    dataset: TrajectoryDataset
+    train: WindowData
+    val: WindowData
+    state_bounds: tuple[np.ndarray, np.ndarray]
+
+
+def load_imagination_data(
+    world_model: LoadedWorldModel, device: torch.device | str, data_path: str | None = None
+) -> ImaginationData:
+    """Opens the world model's dataset with its training split and normalizer (once, shared by train and eval).
+
+    Args:
+        world_model: A loaded world model whose training config has a ``data`` section.
+        device: Where batches go.
+        data_path: The dataset folder, when it moved since training; None or "" uses the training config's.
+
+    Raises:
+        ConfigError: If the world model's config has no data section.
+        DatasetError: If the dataset is missing or does not give both splits.
+    """
+    if "data" not in world_model.config:
+        raise ConfigError(f"{world_model.path}: the training config has no data section; pass data_path")
+    data = dict(world_model.config["data"])
+    if data_path:
+        data["path"] = str(data_path)
+    data_config = from_dict(DataConfig, data, f"{world_model.path}: config.data")
+    dataset, _, train, val = load_splits(data_config, device, normalizer=world_model.normalizer)
+    return ImaginationData(dataset, train, val, data_state_bounds(dataset, train.segment_ids))

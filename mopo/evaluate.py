@@ -1,0 +1,586 @@
+"""``SimEvaluator``: a policy in imagination and in the MuJoCo simulator from the same start states (paper, App. C).
+
+``mopo evaluate policy=<run or policy.pt> world_model=<run or checkpoint.pt>`` rolls a deterministic policy (its
+mean action) out for ``horizon`` steps (default 160, the imagination depth) from N held-out starts, once through a
+world-model backend and once through the simulator (:mod:`mopo.dynamics`), and reports:
+
+- imagined return with and without the penalty ``lambda * u``, the simulated return and the **gap**
+  ``imagined - simulated`` (task reward on both sides; the paper's imagined-to-sim gap);
+- mean ``u`` along the imagined rollouts, episode lengths and termination fractions on both sides;
+- per-step state RMSE between the two trajectories in z-scored units (the world model's normalizer), over the
+  starts alive on both sides at that step, overall and per named state group;
+- the behaviour policy that collected the data (``behaviour.jsonl`` beside the dataset folder, one row per PPO
+  iteration): its last and best mean episode return and mean reward per step. Its episodes run up to the
+  simulator's time-out (Ant: 1000 steps) while these rollouts run ``horizon`` steps, so compare **per step**:
+  ``reward_per_step`` here (total reward / steps taken) against ``behaviour.*_mean_step_reward``;
+  ``behaviour.*_return_at_horizon`` is that per-step reward times ``horizon``.
+
+Shared by both sides, so a gap is model error and not a mismatch: the start histories (their last state is the
+start state), the policy observation ``task.policy_observation(state)``, the action clipping (non-finite -> 0, then
+the action box, as the imagination does), the reward ``task.reward(state, action, next_state)`` on raw states,
+and the episode bookkeeping (a step counts while the env has not terminated; the terminating step counts).
+Termination is each backend's (the simulator: ``task.terminated``; the imagination: its configured rule plus its
+range and finiteness checks). With :class:`~mopo.dynamics.SimulatorBackend` on both sides the gap is exactly
+zero (:meth:`SimEvaluator.oracle`).
+
+Start states: ``num_starts`` spans of ``history`` rows drawn without replacement (seeded) from every span of the
+validation segments whose last row is not terminal. The spans need no data after the history: the data's
+continuation is the behaviour policy's, not the evaluated one's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from envs.task import Task, make_task
+from mopo.dynamics import (
+    DynamicsBackend,
+    ImaginationData,
+    SimulatorBackend,
+    WorldModelBackend,
+    action_bounds,
+    load_imagination_data,
+)
+from mopo.imagination import ImaginationConfig, start_rows
+from worldmodel.checkpoint import LoadedWorldModel, load_world_model
+from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.data import Batch, Normalizer
+from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
+from worldmodel.metrics import read_jsonl
+
+Policy = Callable[[Tensor], Tensor]
+"""A deterministic policy: observations (N, O) -> actions (N, A)."""
+
+POLICY_METADATA = "mopo.json"
+"""Name of the metadata entry stored inside exported TorchScript policies (``_extra_files``)."""
+
+
+@dataclass
+class SimEvalConfig:
+    """Which starts and how long (``eval.*`` of ``mopo evaluate``; ``sim_eval_*`` of ``mopo train-policy``)."""
+
+    num_starts: int = 64
+    """N start histories (fewer when the split has fewer spans)."""
+    horizon: int = 160
+    """Steps per rollout, at most the simulator's time-out."""
+    split: Literal["val", "train"] = "val"
+    """Segments the starts come from (held-out validation by default)."""
+    seed: int = 0
+    """Seeds the start draw and the simulators' resets."""
+
+    def __post_init__(self) -> None:
+        if self.num_starts < 1 or self.horizon < 1:
+            raise ConfigError(
+                f"eval: num_starts and horizon must be >= 1, got num_starts={self.num_starts}, horizon={self.horizon}"
+            )
+        if self.split not in ("val", "train"):
+            raise ConfigError(f"eval.split: expected 'val' or 'train', got {self.split!r}")
+
+
+@dataclass
+class Rollout:
+    """N rollouts of H steps on one backend.
+
+    Attributes:
+        states: Raw states s_0 .. s_H. Shape: (H + 1, N, D).
+        rewards: Task reward of step t. Shape: (H, N).
+        uncertainty: u of step t. Shape: (H, N).
+        alive: Step t was taken before the env terminated (the terminating step included). Shape: (H, N) bool.
+        terminated: The env terminated within H steps. Shape: (N,) bool.
+        native_rewards: The simulator's own reward, when the backend reports it. Shape: (H, N) or None.
+    """
+
+    states: Tensor
+    rewards: Tensor
+    uncertainty: Tensor
+    alive: Tensor
+    terminated: Tensor
+    native_rewards: Tensor | None = None
+
+    @property
+    def lengths(self) -> Tensor:
+        """Steps taken per env, (N,) int64."""
+        return self.alive.sum(dim=0)
+
+    def returns(self, penalty_lambda: float = 0.0) -> Tensor:
+        """Sum over taken steps of ``reward - penalty_lambda * u``, (N,)."""
+        return ((self.rewards - penalty_lambda * self.uncertainty) * self.alive).sum(dim=0)
+
+
+@dataclass
+class EvaluationResult:
+    """Imagination vs simulation from the same starts; :meth:`to_dict` is the JSON report."""
+
+    imagined: dict[str, Any]
+    simulated: dict[str, Any]
+    gap: dict[str, Any]
+    state_rmse: dict[str, Any]
+    per_start: dict[str, list]
+    setup: dict[str, Any]
+    behaviour: dict[str, Any] | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain, JSON-safe data (NaN becomes null)."""
+        return _json_safe(
+            {
+                "setup": self.setup,
+                "imagined": self.imagined,
+                "simulated": self.simulated,
+                "gap": self.gap,
+                "state_rmse": self.state_rmse,
+                "behaviour": self.behaviour,
+                "per_start": self.per_start,
+                "provenance": self.provenance,
+            }
+        )
+
+    def metrics(self, prefix: str = "sim/") -> dict[str, float]:
+        """Flat scalars for a :class:`~worldmodel.metrics.MetricLogger` (e.g. ``sim/return``, ``sim/gap``)."""
+        return {
+            f"{prefix}return": self.simulated["return_mean"],
+            f"{prefix}episode_length": self.simulated["episode_length_mean"],
+            f"{prefix}terminated_fraction": self.simulated["terminated_fraction"],
+            f"{prefix}imagined_return": self.imagined["return_mean"],
+            f"{prefix}imagined_penalized_return": self.imagined["penalized_return_mean"],
+            f"{prefix}imagined_episode_length": self.imagined["episode_length_mean"],
+            f"{prefix}imagined_uncertainty": self.imagined["uncertainty_mean"],
+            f"{prefix}gap": self.gap["return"],
+            f"{prefix}gap_penalized": self.gap["penalized_return"],
+            f"{prefix}state_rmse_mean": self.state_rmse["mean"],
+        }
+
+
+class SimEvaluator:
+    """Rolls a policy out on an imagination backend and on the simulator from the same starts (module docstring).
+
+    Args:
+        config: Starts and horizon.
+        task: The task (observation, reward, action box).
+        normalizer: The world model's normalizer (z-scored RMSE; de-normalizes the start states).
+        histories: The start spans, normalized, ``states`` (N, history, D); ``index`` holds their start rows.
+        imagination: The backend under test (a :class:`~mopo.dynamics.WorldModelBackend`, or a simulator for the
+            oracle).
+        simulator: The reference backend.
+        penalty_lambda: λ of the penalized imagined return.
+        setup: Plain data describing the evaluation (recorded in every result).
+        behaviour: Summary of the behaviour policy (:func:`behaviour_summary`), or None.
+    """
+
+    def __init__(
+        self,
+        config: SimEvalConfig,
+        task: Task,
+        normalizer: Normalizer,
+        histories: Batch,
+        imagination: DynamicsBackend,
+        simulator: DynamicsBackend,
+        penalty_lambda: float,
+        setup: dict[str, Any] | None = None,
+        behaviour: dict[str, Any] | None = None,
+    ) -> None:
+        count = histories.states.shape[0]
+        if imagination.num_envs != count or simulator.num_envs != count:
+            raise ValueError(
+                f"SimEvaluator: {count} histories but backends of {imagination.num_envs} and {simulator.num_envs} envs"
+            )
+        if config.horizon > task.episode_length:
+            raise ConfigError(
+                f"eval.horizon={config.horizon} exceeds the simulator's time-out of {task.episode_length} steps; "
+                "lower the horizon"
+            )
+        self.config = config
+        self.task = task
+        self.normalizer = normalizer
+        self.histories = histories
+        self.imagination = imagination
+        self.simulator = simulator
+        self.penalty_lambda = penalty_lambda
+        self.setup = dict(setup or {})
+        self.behaviour = behaviour
+        self.device = histories.states.device
+        self.action_low, self.action_high = action_bounds(task, self.device)
+
+    @classmethod
+    def from_world_model(
+        cls,
+        config: SimEvalConfig,
+        imagination: ImaginationConfig,
+        world_model: LoadedWorldModel,
+        data: ImaginationData,
+        task: Task | None = None,
+        oracle: bool = False,
+    ) -> SimEvaluator:
+        """The usual evaluator: starts from ``config.split``, the world model behind ``imagination``.
+
+        Args:
+            config: Starts and horizon.
+            imagination: Imagined-environment settings (λ, uncertainty kind, prediction, termination, history,
+                device); ``num_envs`` and ``horizon`` are set from ``config``.
+            world_model: The loaded world model.
+            data: Its dataset split (:func:`~mopo.dynamics.load_imagination_data`).
+            task: The task; None builds the world model's.
+            oracle: Use a second simulator instead of the world model (the gap must be zero).
+
+        Raises:
+            ConfigError: If the split has no span of ``imagination.history`` rows.
+        """
+        task = task or make_task(world_model.meta.task)
+        windows = data.val if config.split == "val" else data.train
+        candidates = start_rows(data.dataset, windows.segment_ids, imagination.history)
+        if candidates.size == 0:
+            raise ConfigError(
+                f"eval: the {config.split} split of {data.dataset.path} has no span of {imagination.history} rows "
+                "with a non-terminal last row; lower imagination.history or use longer segments"
+            )
+        rng = np.random.default_rng(config.seed)
+        count = min(config.num_starts, candidates.size)
+        starts = np.sort(rng.choice(candidates, size=count, replace=False))
+        histories = windows.rows(starts, imagination.history)
+        normalizer = world_model.normalizer.to(histories.states.device)
+        device = histories.states.device
+        simulator = SimulatorBackend(task, count, normalizer, config.seed, device)
+        if oracle:
+            backend: DynamicsBackend = SimulatorBackend(task, count, normalizer, config.seed, device)
+            described: dict[str, Any] = {"backend": "simulator (oracle)"}
+        else:
+            imagined_config = from_dict(
+                ImaginationConfig,
+                merge(to_dict(imagination), {"horizon": config.horizon, "num_envs": count}),
+                "eval imagination",
+            )
+            model_backend = WorldModelBackend(imagined_config, world_model, task, windows, data.state_bounds, count)
+            backend, described = model_backend, model_backend.describe()
+        setup = {
+            "eval": to_dict(config),
+            "num_starts": count,
+            "history": imagination.history,
+            "start_rows": starts.tolist(),
+            "penalty_lambda": imagination.penalty_lambda,
+            "uncertainty": imagination.uncertainty,
+            "world_model": str(world_model.path),
+            "dataset": str(data.dataset.path),
+            "imagination": described,
+        }
+        behaviour = behaviour_summary(Path(data.dataset.path).parent / "behaviour.jsonl", config.horizon, task)
+        return cls(
+            config, task, normalizer, histories, backend, simulator, imagination.penalty_lambda, setup, behaviour
+        )
+
+    @torch.no_grad()
+    def rollout(self, backend: DynamicsBackend, policy: Policy) -> Rollout:
+        """Rolls ``policy`` out on ``backend`` for ``config.horizon`` steps from the start histories."""
+        horizon, task = self.config.horizon, self.task
+        state = backend.reset(self.histories).to(self.device)
+        count = state.shape[0]
+        states = [state]
+        rewards = torch.zeros(horizon, count, device=self.device)
+        uncertainty = torch.zeros(horizon, count, device=self.device)
+        alive = torch.zeros(horizon, count, dtype=torch.bool, device=self.device)
+        native: list[Tensor] = []
+        running = torch.ones(count, dtype=torch.bool, device=self.device)
+        for t in range(horizon):
+            action = policy(task.policy_observation(state)).to(self.device, torch.float32)
+            if tuple(action.shape) != (count, task.action_dim):
+                raise ValueError(
+                    f"SimEvaluator: the policy returned actions of shape {tuple(action.shape)}, "
+                    f"expected ({count}, {task.action_dim})"
+                )
+            action = torch.clamp(torch.nan_to_num(action, nan=0.0), self.action_low, self.action_high)
+            step = backend.step(action)
+            next_state = step.next_state.to(self.device)
+            rewards[t], _ = task.reward(state, action, next_state)
+            uncertainty[t] = step.uncertainty.to(self.device)
+            alive[t] = running
+            if "native_reward" in step.extras:
+                native.append(step.extras["native_reward"].to(self.device))
+            running = running & ~step.terminated.to(self.device)
+            states.append(next_state)
+            state = next_state
+        return Rollout(
+            states=torch.stack(states),
+            rewards=rewards,
+            uncertainty=uncertainty,
+            alive=alive,
+            terminated=~running,
+            native_rewards=torch.stack(native) if len(native) == horizon else None,
+        )
+
+    def evaluate(self, policy: Policy) -> EvaluationResult:
+        """Both rollouts and their comparison."""
+        imagined = self.rollout(self.imagination, policy)
+        simulated = self.rollout(self.simulator, policy)
+        result = compare(imagined, simulated, self.normalizer, self.task, self.penalty_lambda)
+        result.per_start["start_row"] = self.histories.index.cpu().tolist()
+        result.setup = self.setup
+        result.behaviour = self.behaviour
+        return result
+
+    @classmethod
+    def oracle(
+        cls,
+        config: SimEvalConfig,
+        imagination: ImaginationConfig,
+        world_model: LoadedWorldModel,
+        data: ImaginationData,
+        task: Task | None = None,
+    ) -> SimEvaluator:
+        """The evaluator with the simulator on both sides (its gap and state RMSE are zero)."""
+        return cls.from_world_model(config, imagination, world_model, data, task, oracle=True)
+
+    def close(self) -> None:
+        self.imagination.close()
+        self.simulator.close()
+
+
+def compare(
+    imagined: Rollout, simulated: Rollout, normalizer: Normalizer, task: Task, penalty_lambda: float
+) -> EvaluationResult:
+    """Returns, gap, lengths and per-step z-scored state RMSE of two rollouts from the same starts."""
+
+    def side(rollout: Rollout, penalized: bool) -> dict[str, Any]:
+        returns = rollout.returns()
+        steps = rollout.alive.sum()
+        summary = {
+            "return_mean": float(returns.mean()),
+            "return_std": float(returns.std(unbiased=False)),
+            "episode_length_mean": float(rollout.lengths.float().mean()),
+            "terminated_fraction": float(rollout.terminated.float().mean()),
+            "reward_per_step": float((rollout.rewards * rollout.alive).sum() / steps.clamp(min=1)),
+        }
+        if penalized:
+            summary["penalized_return_mean"] = float(rollout.returns(penalty_lambda).mean())
+            summary["uncertainty_mean"] = float((rollout.uncertainty * rollout.alive).sum() / steps.clamp(min=1))
+            summary["uncertainty_per_step"] = _masked_mean(rollout.uncertainty, rollout.alive)
+        if rollout.native_rewards is not None:
+            summary["native_return_mean"] = float((rollout.native_rewards * rollout.alive).sum(dim=0).mean())
+        return summary
+
+    both = imagined.alive & simulated.alive  # (H, N)
+    z_imagined = normalizer.normalize_states(imagined.states[1:])
+    z_simulated = normalizer.normalize_states(simulated.states[1:])
+    squared = (z_imagined - z_simulated).square()  # (H, N, D)
+    squared = torch.where(both.unsqueeze(-1), squared, torch.zeros_like(squared))
+    per_step = _masked_rmse(squared.mean(dim=-1), both)
+    groups = {name: _masked_rmse(squared[..., part].mean(dim=-1), both) for name, part in task.layout.slices.items()}
+    valid = both.sum(dim=1)
+    total = float(squared.mean(dim=-1).sum() / valid.sum().clamp(min=1))
+    imagined_returns, simulated_returns = imagined.returns(), simulated.returns()
+    penalized = imagined.returns(penalty_lambda)
+    return EvaluationResult(
+        imagined=side(imagined, penalized=True),
+        simulated=side(simulated, penalized=False),
+        gap={
+            "return": float((imagined_returns - simulated_returns).mean()),
+            "penalized_return": float((penalized - simulated_returns).mean()),
+            "relative": float(
+                (imagined_returns - simulated_returns).mean() / simulated_returns.abs().mean().clamp(min=1e-8)
+            ),
+        },
+        state_rmse={
+            "per_step": per_step,
+            "mean": math.sqrt(total) if valid.sum() > 0 else math.nan,
+            "groups": groups,
+            "valid_starts": valid.tolist(),
+            "units": "z-scored (world model normalizer), over starts alive on both sides",
+        },
+        per_start={
+            "imagined_return": imagined_returns.tolist(),
+            "imagined_penalized_return": penalized.tolist(),
+            "simulated_return": simulated_returns.tolist(),
+            "imagined_length": imagined.lengths.tolist(),
+            "simulated_length": simulated.lengths.tolist(),
+            "imagined_terminated": imagined.terminated.tolist(),
+            "simulated_terminated": simulated.terminated.tolist(),
+        },
+        setup={},
+    )
+
+
+def _masked_rmse(squared: Tensor, mask: Tensor) -> list[float]:
+    """sqrt of the mean over the masked envs of each step; (H, N), (H, N) bool -> H floats (NaN where none)."""
+    counts = mask.sum(dim=1)
+    sums = (squared * mask).sum(dim=1)
+    return [math.sqrt(float(s) / int(c)) if int(c) > 0 else math.nan for s, c in zip(sums, counts, strict=True)]
+
+
+def _masked_mean(values: Tensor, mask: Tensor) -> list[float]:
+    counts = mask.sum(dim=1)
+    sums = (values * mask).sum(dim=1)
+    return [float(s) / int(c) if int(c) > 0 else math.nan for s, c in zip(sums, counts, strict=True)]
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {key: _json_safe(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(item) for item in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def behaviour_summary(path: Path, horizon: int, task: Task) -> dict[str, Any] | None:
+    """The behaviour policy's returns from ``behaviour.jsonl`` (``envs.collect``), or None when it is missing.
+
+    Returns:
+        ``iterations``, ``last_mean_return`` / ``best_mean_return`` (episode returns, episodes of up to
+        ``task.episode_length`` steps), ``last_mean_step_reward`` / ``best_mean_step_reward`` (reward per
+        simulator step over a PPO rollout) and ``*_return_at_horizon`` (per-step reward x ``horizon``).
+    """
+    if not path.is_file():
+        return None
+    rows = read_jsonl(path)
+    returns = [row["mean_return"] for row in rows if row.get("mean_return") is not None]
+    step_rewards = [row["mean_step_reward"] for row in rows if row.get("mean_step_reward") is not None]
+    if not step_rewards:
+        return None
+    return {
+        "path": str(path),
+        "iterations": len(rows),
+        "episode_length_limit": task.episode_length,
+        "last_mean_return": returns[-1] if returns else None,
+        "best_mean_return": max(returns) if returns else None,
+        "last_mean_step_reward": step_rewards[-1],
+        "best_mean_step_reward": max(step_rewards),
+        "last_return_at_horizon": step_rewards[-1] * horizon,
+        "best_return_at_horizon": max(step_rewards) * horizon,
+        "note": f"episode returns cover up to {task.episode_length} steps; compare per step (reward_per_step)",
+    }
+
+
+# ----------------------------------------------------------------------------------------------------------
+# `mopo evaluate`
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class EvaluateConfig:
+    """``mopo evaluate policy=<run or policy.pt> [world_model=...] [lambda=...] [eval.horizon=160 ...]``."""
+
+    policy: str = ""
+    """A TorchScript policy (``exported/policy.pt``) or a ``mopo train-policy`` run folder (its export is used, and
+    its world model and imagination settings are the defaults of this config)."""
+    world_model: str = ""
+    """World-model run folder or checkpoint; empty takes the one the policy run was trained in."""
+    data_path: str = ""
+    """The dataset folder, when it moved since world-model training; empty uses the recorded one."""
+    imagination: ImaginationConfig = field(default_factory=ImaginationConfig)
+    """The imagination side (λ, uncertainty kind, prediction, termination, history); ``num_envs`` and
+    ``horizon`` come from ``eval``."""
+    eval: SimEvalConfig = field(default_factory=SimEvalConfig)
+    """Starts and horizon."""
+    seed: int = 0
+    """Seeds torch / NumPy; the starts and the imagination draws use ``eval.seed`` / ``imagination.seed``."""
+    device: str = "auto"
+    """Device of the policy and the world model (``auto``, ``cpu``, ``cuda[:i]``); the simulator runs on the CPU."""
+    out: str = ""
+    """Result JSON; empty writes ``evaluation.json`` in the policy run folder (or beside the policy file)."""
+
+
+def map_lambda_alias(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """Moves a top-level ``lambda`` key (``lambda`` is a Python keyword) to ``imagination.penalty_lambda``.
+
+    Raises:
+        ConfigError: If both are given with different values, or λ is not a number >= 0.
+    """
+    if "lambda" not in data:
+        return data
+    data = dict(data)
+    value = data.pop("lambda")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0 or not math.isfinite(value):
+        raise ConfigError(f"{where}: lambda={value!r}: the uncertainty penalty λ must be a finite number >= 0")
+    imagination = dict(data.get("imagination") or {})
+    if "penalty_lambda" in imagination and imagination["penalty_lambda"] != value:
+        raise ConfigError(
+            f"{where}: lambda={value} and imagination.penalty_lambda={imagination['penalty_lambda']} disagree; "
+            "give one of them"
+        )
+    imagination["penalty_lambda"] = float(value)
+    data["imagination"] = imagination
+    return data
+
+
+def load_evaluate_config(path: str | Path | None = None, overrides: list[str] | None = None) -> EvaluateConfig:
+    """Defaults, then a policy run's recorded world model / imagination, then the YAML, then ``key=value``."""
+    data = read_yaml(path) if path is not None else {}
+    where = str(path) if path is not None else "EvaluateConfig"
+    if overrides:
+        data = merge(data, parse_overrides(overrides))
+    data = map_lambda_alias(data, where)
+    run_file = Path(str(data.get("policy", ""))) / "run.json"
+    if data.get("policy") and run_file.is_file():
+        run = json.loads(run_file.read_text())
+        recorded = {"world_model": run["world_model"], "imagination": run["config"]["imagination"]}
+        data = merge(recorded, data)
+    return from_dict(EvaluateConfig, data, where)
+
+
+def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[torch.jit.ScriptModule, dict]:
+    """A TorchScript policy and its recorded metadata (``{}`` when none), from a file or a run folder.
+
+    Raises:
+        ConfigError: If no policy file is found.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "exported" / "policy.pt"
+    if not path.is_file():
+        raise ConfigError(
+            f"policy {path} does not exist; pass exported/policy.pt or a run folder of a finished mopo train-policy"
+        )
+    extra = {POLICY_METADATA: ""}
+    module = torch.jit.load(str(path), map_location=device, _extra_files=extra)
+    module.eval()
+    metadata = json.loads(extra[POLICY_METADATA]) if extra[POLICY_METADATA] else {}
+    return module, metadata
+
+
+def evaluate_policy(config: EvaluateConfig) -> dict[str, Any]:
+    """Runs ``mopo evaluate``: loads the policy and world model, evaluates, writes the JSON (atomically).
+
+    Returns:
+        The report (:meth:`EvaluationResult.to_dict`) with ``out`` (its path).
+
+    Raises:
+        ConfigError: On a missing policy or world model.
+    """
+    if not config.policy:
+        raise ConfigError("evaluate: policy is empty; pass policy=<mopo train-policy run folder or policy.pt>")
+    if not config.world_model:
+        raise ConfigError(
+            "evaluate: world_model is empty and the policy run records none; pass world_model=<run or checkpoint.pt>"
+        )
+    seed_everything(config.seed)
+    device = resolve_device(config.device)
+    policy, metadata = load_policy(config.policy, device)
+    world_model = load_world_model(config.world_model, device)
+    data = load_imagination_data(world_model, device, config.data_path or None)
+    imagination = from_dict(
+        ImaginationConfig, merge(to_dict(config.imagination), {"device": str(device)}), "imagination"
+    )
+    evaluator = SimEvaluator.from_world_model(config.eval, imagination, world_model, data)
+    try:
+        result = evaluator.evaluate(policy)
+    finally:
+        evaluator.close()
+    result.provenance = provenance(to_dict(config), seed=config.seed)
+    result.setup["policy"] = str(config.policy)
+    result.setup["policy_metadata"] = metadata
+    report = result.to_dict()
+    policy_path = Path(config.policy)
+    out = Path(config.out) if config.out else (policy_path if policy_path.is_dir() else policy_path.parent)
+    if not config.out:
+        out = out / "evaluation.json"
+    atomic_write_json(out, report)
+    report["out"] = str(out)
+    return report

@@ -1,0 +1,191 @@
+"""The end-to-end job: collect → world model (adaptive anchor@2) → λ sweep → simulator evaluation → report.
+
+``mopo pipeline --config configs/ant/quick.yaml`` runs every stage into one folder and is resumable: a
+finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, swept cells
+with their ``cell.json``), an interrupted one continues from its checkpoint. The ``report/`` folder holds
+what a reader wants: ``report.md`` (dataset, world-model accuracy, the sweep table, timings), the plots of
+every stage and the exact configs used (``configs/*.yaml``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from envs.collect import CollectConfig, collect
+from mopo.sweep import load_sweep_config, run_sweep
+from worldmodel.config import ConfigError, load_config, to_dict
+from worldmodel.dataset import DatasetError, TrajectoryDataset
+from worldmodel.evaluate import EvalConfig, evaluate_runs
+from worldmodel.io import atomic_write_json, atomic_write_text, provenance
+from worldmodel.trainer import TrainConfig, Trainer
+
+ProgressCallback = Callable[[str, dict[str, Any]], None]
+"""Receives ``(stage, info)``: the stage name and that stage's own progress dict."""
+
+
+@dataclass
+class PipelineConfig:
+    """One end-to-end run; each stage is configured by its own YAML, as with the single commands."""
+
+    out: str = "runs/pipeline/ant_quick"
+    """Folder of every stage (collect/, world_model/, world_model_eval/, sweep/) and of report/."""
+    collect: str = "configs/ant/collect.yaml"
+    """``mopo collect`` config."""
+    collect_overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides of the collect config."""
+    world_model: str = "configs/ant/wm_adaptive_quick.yaml"
+    """``mopo train-wm`` config (the paper's method: adaptive anchor@2)."""
+    world_model_overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides of the world-model config."""
+    sweep: str = "configs/ant/sweep_quick.yaml"
+    """``mopo sweep`` config (λ grid, seeds, and the MOPO-PPO run of each cell)."""
+    sweep_overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides of the sweep config."""
+    long_horizon: int = 160
+    """Open-loop steps of the world model's long-horizon RMSE (the imagination depth)."""
+
+    def __post_init__(self) -> None:
+        for name in ("collect", "world_model", "sweep"):
+            if not Path(getattr(self, name)).is_file():
+                raise ConfigError(f"pipeline.{name}: config file {getattr(self, name)} does not exist")
+
+
+def _dataset_complete(path: Path) -> bool:
+    try:
+        return TrajectoryDataset.open(path, verify=False).complete
+    except DatasetError:
+        return False
+
+
+def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
+    """Runs (or resumes) every stage and writes the report; returns the report's summary."""
+    out = Path(config.out)
+    timings: dict[str, float] = {}
+
+    def report(stage: str) -> Callable[[Any], None] | None:
+        if progress is None:
+            return None
+        return lambda info: progress(stage, info if isinstance(info, dict) else vars(info))
+
+    start = time.perf_counter()
+    collect_config = load_config(
+        CollectConfig, config.collect, [*config.collect_overrides, f"out_dir={out / 'collect'}", "overwrite=true"]
+    )
+    dataset_path = out / "collect" / "dataset"
+    if not _dataset_complete(dataset_path):
+        collect(collect_config, progress=report("collect"))
+    timings["collect_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    wm_config = load_config(
+        TrainConfig,
+        config.world_model,
+        [*config.world_model_overrides, f"data.path={dataset_path}", f"run_dir={out / 'world_model'}"],
+    )
+    trainer = Trainer(wm_config, progress=report("world_model"))
+    trainer.resume_if_possible()
+    trainer.fit()
+    timings["world_model_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    wm_eval = evaluate_runs(
+        EvalConfig(
+            runs=[str(out / "world_model")],
+            out=str(out / "world_model_eval"),
+            long_horizon=config.long_horizon,
+            device=wm_config.device,
+            seed=wm_config.seed,
+        )
+    )
+    timings["world_model_eval_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    sweep, cell = load_sweep_config(
+        config.sweep,
+        [*config.sweep_overrides, f"world_model={out / 'world_model'}", f"sweep_dir={out / 'sweep'}"],
+    )
+    sweep_result = run_sweep(sweep, cell, progress=report("sweep"))
+    timings["sweep_s"] = time.perf_counter() - start
+
+    configs = {
+        "collect": to_dict(collect_config),
+        "world_model": to_dict(wm_config),
+        "sweep": {**to_dict(sweep), **to_dict(cell)},
+        "pipeline": to_dict(config),
+    }
+    return write_report(out, configs, dataset_path, wm_eval, sweep_result, timings)
+
+
+def write_report(
+    out: Path,
+    configs: dict[str, dict[str, Any]],
+    dataset_path: Path,
+    wm_eval: dict[str, Any],
+    sweep_result: dict[str, Any],
+    timings: dict[str, float],
+) -> dict[str, Any]:
+    """Gathers tables, plots and configs into ``out/report``."""
+    folder = out / "report"
+    for name, data in configs.items():
+        atomic_write_text(folder / "configs" / f"{name}.yaml", yaml.safe_dump(data, sort_keys=False))
+    plots = [*sorted((out / "world_model_eval").glob("*.png")), *sorted((out / "sweep").glob("*.png"))]
+    for plot in plots:
+        shutil.copy2(plot, folder / plot.name)
+    dataset = TrajectoryDataset.open(dataset_path, verify=False).summary()
+    (run_eval,) = wm_eval["results"].values()
+    long = run_eval.get("long") or {}
+    behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
+    lines = [
+        "# Pipeline report",
+        "",
+        f"Made {provenance({})['created']} from the configs in `configs/`.",
+        "",
+        "## Dataset",
+        "",
+        f"{dataset['segments']} segments, {dataset['transitions']:,} transitions, {dataset['windows']} windows of "
+        f"{dataset['window']} rows (task `{dataset['task']}`, state {dataset['state_dim']}, action "
+        f"{dataset['action_dim']}).",
+        "",
+        "## World model",
+        "",
+        "| horizon | RMSE (mean over steps, z-scored) | predict-the-mean floor | windows |",
+        "|---|---|---|---|",
+        f"| 32 | {run_eval['short']['rmse_mean']:.3f} | {_mean(run_eval['short']['mean_floor']):.3f} | "
+        f"{run_eval['short']['windows']} |",
+    ]
+    if long:
+        lines.append(
+            f"| {len(long['rmse'])} | {long['rmse_mean']:.3f} | {_mean(long['mean_floor']):.3f} | {long['windows']} |"
+        )
+    lines += [
+        "",
+        "## MOPO-PPO λ sweep (simulator evaluation from held-out starts)",
+        "",
+        Path(sweep_result["report"]["table"]).read_text().rstrip(),
+        "",
+    ]
+    if behaviour:
+        lines += [
+            "Behaviour policy (the one that collected the data): "
+            + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
+            "",
+        ]
+    lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|"]
+    lines += [f"| {name.removesuffix('_s')} | {seconds:.0f} |" for name, seconds in timings.items()]
+    lines += ["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""]
+    atomic_write_text(folder / "report.md", "\n".join(lines))
+    summary = {"report": str(folder / "report.md"), "timings": timings, "dataset": dataset}
+    atomic_write_json(folder / "summary.json", {**summary, "provenance": provenance(configs["pipeline"])})
+    return json.loads(json.dumps(summary, default=str))
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values)

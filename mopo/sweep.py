@@ -1,0 +1,148 @@
+"""λ × seed sweeps of MOPO-PPO (paper, Appendix C): train and evaluate every cell, resumable.
+
+``mopo sweep --config configs/ant/mopo.yaml lambdas=[0,0.5,1,2,5] seeds=3`` trains one policy per
+(λ, seed) cell in the world model, evaluates it in the simulator from held-out starts, and writes
+``cells/lambda_<λ>_seed_<s>/cell.json``. A cell whose ``cell.json`` exists is finished and skipped on a
+rerun; an interrupted cell resumes from its policy checkpoint. When all cells are done, the report
+(:mod:`mopo.report`) writes ``sweep.csv``, ``sweep.md`` and the PNG plots into the sweep folder.
+
+The sweep's own keys (``lambdas``, ``seeds``, ``sweep_dir``, ``final_eval_starts``) sit beside the
+MOPO-PPO run's keys in one config; everything else configures each cell's ``train-policy`` run.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from mopo.evaluate import EvaluateConfig, SimEvalConfig, evaluate_policy, map_lambda_alias
+from mopo.report import write_sweep_report
+from mopo.train import MopoConfig, train_policy
+from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.io import atomic_write_json, provenance
+
+
+@dataclass
+class SweepConfig:
+    """The grid of a λ sweep; the remaining keys of the same config file configure each cell's run."""
+
+    lambdas: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 2.0, 5.0])
+    """Uncertainty penalties λ (reward r − λ·u)."""
+    seeds: int = 3
+    """Seeds per λ (0 .. seeds-1)."""
+    sweep_dir: str = "runs/sweep/ant"
+    """Output folder: cells/, sweep.csv, sweep.md, plots."""
+    final_eval_starts: int = 64
+    """Held-out start states of each cell's final simulator evaluation."""
+
+    def __post_init__(self) -> None:
+        if not self.lambdas or any(not value >= 0 for value in self.lambdas):
+            raise ConfigError(f"sweep: lambdas must be a non-empty list of numbers >= 0, got {self.lambdas}")
+        if len(set(self.lambdas)) != len(self.lambdas):
+            raise ConfigError(f"sweep: lambdas {self.lambdas} repeat a value")
+        if self.seeds < 1 or self.final_eval_starts < 1:
+            raise ConfigError("sweep: seeds and final_eval_starts must be >= 1")
+
+
+SWEEP_KEYS = {f.name for f in fields(SweepConfig)}
+
+
+def load_sweep_config(
+    path: str | Path | None = None, overrides: list[str] | None = None
+) -> tuple[SweepConfig, MopoConfig]:
+    """Splits one config (file + overrides) into the sweep grid and the per-cell MOPO-PPO config.
+
+    Raises:
+        ConfigError: On unknown keys or bad values in either part.
+    """
+    data = read_yaml(path) if path is not None else {}
+    if overrides:
+        data = merge(data, parse_overrides(overrides))
+    where = str(path) if path is not None else "SweepConfig"
+    sweep = from_dict(SweepConfig, {k: v for k, v in data.items() if k in SWEEP_KEYS}, where)
+    cell = map_lambda_alias({k: v for k, v in data.items() if k not in SWEEP_KEYS}, where)
+    return sweep, from_dict(MopoConfig, cell, where)
+
+
+def cell_name(penalty_lambda: float, seed: int) -> str:
+    """Folder name of one cell, e.g. ``lambda_0.5_seed_1``."""
+    return f"lambda_{penalty_lambda:g}_seed_{seed}"
+
+
+def cell_config(base: MopoConfig, sweep: SweepConfig, penalty_lambda: float, seed: int) -> MopoConfig:
+    """The ``train-policy`` config of one cell: the base with λ, seed and run folder set."""
+    data = to_dict(base)
+    data["imagination"]["penalty_lambda"] = float(penalty_lambda)
+    data["seed"] = seed
+    data["run_dir"] = str(Path(sweep.sweep_dir) / "cells" / cell_name(penalty_lambda, seed))
+    return from_dict(MopoConfig, data, f"sweep cell {cell_name(penalty_lambda, seed)}")
+
+
+ProgressCallback = Callable[[dict[str, Any]], None]
+
+
+def run_cell(
+    base: MopoConfig,
+    sweep: SweepConfig,
+    penalty_lambda: float,
+    seed: int,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Trains and evaluates one cell unless its ``cell.json`` exists; returns the cell's record."""
+    config = cell_config(base, sweep, penalty_lambda, seed)
+    run_dir = Path(config.run_dir)
+    done = run_dir / "cell.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    summary = train_policy(config, progress=progress)
+    evaluation = evaluate_policy(
+        EvaluateConfig(
+            policy=str(run_dir),
+            world_model=config.world_model,
+            data_path=config.data_path,
+            imagination=config.imagination,
+            eval=SimEvalConfig(sweep.final_eval_starts, config.sim_eval_horizon, "val", seed),
+            seed=seed,
+            device=config.device,
+            out=str(run_dir / "final_evaluation.json"),
+        )
+    )
+    record = {
+        "penalty_lambda": float(penalty_lambda),
+        "seed": seed,
+        "run_dir": str(run_dir),
+        "uncertainty": config.imagination.uncertainty,
+        "iterations": summary["iterations"],
+        "imagined_return": evaluation["imagined"]["return_mean"],
+        "imagined_penalized_return": evaluation["imagined"]["penalized_return_mean"],
+        "simulated_return": evaluation["simulated"]["return_mean"],
+        "gap": evaluation["gap"]["return"],
+        "gap_penalized": evaluation["gap"]["penalized_return"],
+        "uncertainty_mean": evaluation["imagined"]["uncertainty_mean"],
+        "imagined_episode_length": evaluation["imagined"]["episode_length_mean"],
+        "simulated_episode_length": evaluation["simulated"]["episode_length_mean"],
+        "state_rmse_mean": evaluation["state_rmse"]["mean"],
+        "behaviour": evaluation.get("behaviour"),
+    }
+    atomic_write_json(done, record)
+    return record
+
+
+def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
+    """Runs every (λ, seed) cell (finished ones are read back), then writes the report."""
+    if not base.world_model:
+        raise ConfigError("sweep: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
+    folder = Path(sweep.sweep_dir)
+    atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
+    cells = []
+    total = len(sweep.lambdas) * sweep.seeds
+    for penalty_lambda in sweep.lambdas:
+        for seed in range(sweep.seeds):
+            if progress is not None:
+                progress({"cell": len(cells), "cells": total, "lambda": penalty_lambda, "seed": seed})
+            cells.append(run_cell(base, sweep, penalty_lambda, seed, progress))
+    report = write_sweep_report(folder, cells)
+    return {"sweep_dir": str(folder), "cells": cells, "report": report}

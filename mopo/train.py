@@ -1,0 +1,444 @@
+"""MOPO-PPO: rsl-rl PPO inside the world model with the uncertainty-penalized reward ``r - lambda * u`` (App. C).
+
+``mopo train-policy --config configs/ant/mopo.yaml world_model=runs/wm lambda=1.0`` trains rsl-rl's
+``OnPolicyRunner`` on an :class:`~mopo.imagination.ImaginationEnv`. ``lambda`` is accepted as an alias of
+``imagination.penalty_lambda`` (a dataclass field cannot be named after the Python keyword).
+
+The run is ``runner.learn`` in chunks of ``sim_eval_interval`` iterations (rsl-rl is not forked). After every chunk
+the policy is evaluated in the MuJoCo simulator and in imagination from the same held-out starts
+(:class:`~mopo.evaluate.SimEvaluator`) and a checkpoint is written, so the imagined and the simulated return of
+the paper's MOPO figure come out of one run. Output folder ``run_dir``::
+
+    run.json               config, provenance, λ, uncertainty kind, world model, imagined-env description
+    metrics.jsonl          one row per PPO iteration (imagination/, policy/) at step = iterations done, and one
+                           row per simulator evaluation (sim/) at the same step; TensorBoard events beside it
+    checkpoint.pt          the latest runner checkpoint (``OnPolicyRunner.save``; infos: iterations done, λ, ...)
+    sim_eval/iteration_NNNNNN.json   the full SimEvaluator report of each evaluation
+    exported/policy.pt     TorchScript deterministic policy (observations (B, O) -> actions (B, A)), metadata inside
+    exported/policy.onnx   the same with a dynamic batch dimension (rsl-rl's own ONNX export fixes batch 1)
+    exported/policy.json   the export's metadata (λ, uncertainty kind, world model, iterations)
+    rsl_rl/                rsl-rl's TensorBoard events, its model_<it>.pt files and its console log
+
+Resuming: a run folder with ``checkpoint.pt`` continues from it (``resume=true``, the default) after checking that
+the config agrees except for the keys in :data:`RESUMABLE_CHANGES`; metric rows past the checkpoint are dropped.
+The imagined env restarts from fresh histories (drawn with ``seed + iterations done``), so a resumed run is
+reproducible but not bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import onnx
+import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.env import VecEnv
+from rsl_rl.runners import OnPolicyRunner
+from tensordict import TensorDict
+
+from envs.collect import ActorConfig, CriticConfig, PPOConfig, runner_config
+from envs.task import make_task
+from mopo.dynamics import load_imagination_data
+from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator, map_lambda_alias
+from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
+from worldmodel.checkpoint import load_world_model
+from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.io import (
+    atomic_write,
+    atomic_write_json,
+    atomic_write_text,
+    provenance,
+    resolve_device,
+    seed_everything,
+)
+from worldmodel.metrics import MetricLogger, read_jsonl
+
+ProgressCallback = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class MopoConfig:
+    """A MOPO-PPO run (``mopo train-policy``); ``lambda=`` is an alias of ``imagination.penalty_lambda``."""
+
+    world_model: str = ""
+    """World-model run folder or ``checkpoint.pt`` (from ``mopo train-wm``); required."""
+    data_path: str = ""
+    """The dataset folder, when it moved since world-model training; empty uses the recorded one."""
+    imagination: ImaginationConfig = field(default_factory=ImaginationConfig)
+    """The imagined environment (λ, uncertainty kind, N, horizon, ...); its ``seed`` and ``device`` are replaced
+    by this config's."""
+    iterations: int = 1000
+    """PPO iterations in total (a resumed run stops at the same total)."""
+    num_steps_per_env: int = 24
+    """Rollout length per imagined env per PPO iteration."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters (shared with ``mopo collect``)."""
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    """Policy network."""
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    """Value network."""
+    init_at_random_ep_len: bool = True
+    """Start the first imagined episodes at random time steps (decorrelates time-outs); first chunk only."""
+    sim_eval_interval: int = 50
+    """K: evaluate in the simulator and write a checkpoint every K iterations (and at the end)."""
+    sim_eval_starts: int = 32
+    """Start states of each simulator evaluation (held-out histories); 0 disables the evaluations."""
+    sim_eval_horizon: int = 160
+    """Steps of each evaluation rollout (at most the simulator's time-out)."""
+    seed: int = 0
+    """Seeds every generator (torch, NumPy, the imagination's draws, the evaluation starts)."""
+    device: str = "auto"
+    """Device of PPO and the world model (``auto``, ``cpu``, ``cuda[:i]``); the simulator runs on the CPU."""
+    run_dir: str = "runs/mopo/ant"
+    """Output folder (module docstring)."""
+    resume: bool = True
+    """Continue from ``run_dir/checkpoint.pt`` when it exists; false refuses a folder that holds one."""
+    tensorboard: bool = True
+    """Write TensorBoard events (ours in ``run_dir``, rsl-rl's in ``run_dir/rsl_rl``)."""
+    torch_threads: int = 0
+    """CPU threads for torch during the run; 0 keeps torch's default."""
+
+    def __post_init__(self) -> None:
+        positive = {
+            "iterations": self.iterations,
+            "num_steps_per_env": self.num_steps_per_env,
+            "sim_eval_interval": self.sim_eval_interval,
+            "sim_eval_horizon": self.sim_eval_horizon,
+        }
+        for name, value in positive.items():
+            if value < 1:
+                raise ConfigError(f"MopoConfig.{name}: must be >= 1, got {value}")
+        if self.sim_eval_starts < 0 or self.torch_threads < 0:
+            raise ConfigError(
+                f"MopoConfig: sim_eval_starts and torch_threads must be >= 0, got {self.sim_eval_starts}, "
+                f"{self.torch_threads}"
+            )
+        if self.imagination.num_envs * self.num_steps_per_env < self.ppo.num_mini_batches:
+            raise ConfigError(
+                f"MopoConfig: imagination.num_envs * num_steps_per_env = "
+                f"{self.imagination.num_envs * self.num_steps_per_env} is smaller than ppo.num_mini_batches = "
+                f"{self.ppo.num_mini_batches}; raise the rollout size"
+            )
+
+
+RESUMABLE_CHANGES = ("iterations", "run_dir", "device", "resume", "tensorboard", "torch_threads", "sim_eval_")
+"""Config keys that may differ between a checkpoint and the run resuming it (prefixes)."""
+
+
+def load_mopo_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MopoConfig:
+    """Defaults, then the YAML at ``path``, then ``key=value`` overrides; ``lambda`` maps to the penalty λ.
+
+    Raises:
+        ConfigError: On unknown keys, bad values, λ < 0, or ``lambda`` and ``imagination.penalty_lambda`` disagreeing.
+    """
+    data = read_yaml(path) if path is not None else {}
+    where = str(path) if path is not None else "MopoConfig"
+    if path is not None:
+        data = map_lambda_alias(data, where)
+    if overrides:
+        data = merge(data, map_lambda_alias(parse_overrides(overrides), "overrides"))
+        where += " + overrides"
+    return from_dict(MopoConfig, data, where)
+
+
+def imagination_config(config: MopoConfig, device: torch.device) -> ImaginationConfig:
+    """The imagined env's effective config: this run's seed and device (derived here, once)."""
+    changes = {"seed": config.seed, "device": str(device)}
+    return from_dict(ImaginationConfig, merge(to_dict(config.imagination), changes), "imagination")
+
+
+class LoggedPPO(PPO):
+    """rsl-rl's PPO whose ``update`` also hands its mean losses to ``on_update`` (the per-iteration metrics hook)."""
+
+    on_update: Callable[[dict[str, float]], None] | None = None
+
+    def update(self) -> dict[str, float]:
+        losses = super().update()
+        if self.on_update is not None:
+            self.on_update(losses)
+        return losses
+
+
+class RolloutStatsVecEnv(VecEnv):
+    """Passes an :class:`ImaginationEnv` through unchanged and accumulates its ``extras["log"]`` over a rollout.
+
+    :meth:`pop` returns the rollout's ``imagination/`` metrics: per-step means (reward, penalty, uncertainty),
+    termination counts summed, and per-episode means over the episodes that ended (NaN when none did), including
+    ``imagination/episode_return`` = raw return - penalty (what PPO maximizes).
+    """
+
+    EPISODE_KEYS = ("episode_length", "episode_raw_return", "episode_penalty")
+
+    def __init__(self, env: ImaginationEnv) -> None:
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.max_episode_length
+        self.device = env.device
+        self.cfg = env.cfg
+        self._logs: list[dict[str, torch.Tensor]] = []
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]  # delegated to the wrapped env
+        return self.env.episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_length_buf = value
+
+    def get_observations(self) -> TensorDict:
+        return self.env.get_observations()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        obs, rewards, dones, extras = self.env.step(actions)
+        self._logs.append(extras["log"])
+        return obs, rewards, dones, extras
+
+    def pop(self) -> dict[str, float]:
+        """The metrics of the steps since the last call (and forgets them)."""
+        logs, self._logs = self._logs, []
+        metrics: dict[str, float] = {}
+        for key in dict.fromkeys(k for log in logs for k in log):
+            values = [log[key].reshape(-1).float() for log in logs if key in log]
+            joined = torch.cat(values) if values else torch.zeros(0)
+            name = key.removeprefix(LOG_PREFIX)
+            if name in self.EPISODE_KEYS:
+                metrics[f"imagination/{name}"] = float(joined.mean()) if joined.numel() else math.nan
+            elif name.endswith("_terminations") or name == "time_outs":
+                metrics[f"imagination/{name}"] = float(joined.sum())
+            else:
+                metrics[f"imagination/{name}"] = float(joined.mean()) if joined.numel() else math.nan
+        raw, penalty = metrics.get("imagination/episode_raw_return"), metrics.get("imagination/episode_penalty")
+        if raw is not None and penalty is not None:
+            metrics["imagination/episode_return"] = raw - penalty
+        return metrics
+
+
+@contextlib.contextmanager
+def _rsl_rl_console(log_file: Path | None) -> Iterator[None]:
+    """rsl-rl prints its models and per-iteration tables: send them to ``log_file`` (or nowhere)."""
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+    with (
+        open(log_file if log_file is not None else os.devnull, "a") as target,
+        contextlib.redirect_stdout(target),
+    ):
+        yield
+
+
+def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path) -> dict[str, Any]:
+    """What every artifact of the run records: λ, the uncertainty kind, the world model, config and provenance."""
+    return {
+        "kind": "mopo_policy",
+        "penalty_lambda": config.imagination.penalty_lambda,
+        "uncertainty": config.imagination.uncertainty,
+        "world_model": str(world_model_path),
+        "config": to_dict(config),
+        "imagination_env": env.describe(),
+        "provenance": provenance(to_dict(config), seed=config.seed),
+    }
+
+
+def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> None:
+    def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = value
+        return out
+
+    old, new = flat(saved), flat(to_dict(config))
+    changed = sorted(
+        key
+        for key in old.keys() | new.keys()
+        if old.get(key) != new.get(key) and not key.startswith(RESUMABLE_CHANGES) and key != "imagination.device"
+    )
+    if changed:
+        raise ConfigError(
+            f"{path}: cannot resume, the config differs in {changed}; use the same config or another run_dir"
+        )
+
+
+def export_policy(runner: OnPolicyRunner, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
+    """TorchScript and ONNX (dynamic batch) exports of the deterministic policy, with ``metadata`` in both.
+
+    The TorchScript file is rsl-rl's ``as_jit`` module (what ``runner.export_policy_to_jit`` writes) saved with
+    ``metadata`` as an extra file; the ONNX file is rsl-rl's ``as_onnx`` module exported with a symbolic batch
+    dimension and ``metadata`` in its ``metadata_props``. Both map observations (B, O) to actions (B, A).
+
+    Returns:
+        Paths: ``jit``, ``onnx``, ``metadata``.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    actor = runner.alg.get_policy()
+    text = json.dumps(metadata, default=str)
+    scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
+    jit_path = atomic_write(
+        folder / "policy.pt", lambda tmp: scripted.save(str(tmp), _extra_files={POLICY_METADATA: text})
+    )
+    onnx_model = actor.as_onnx(verbose=False).to("cpu").eval()
+    example = torch.zeros(2, onnx_model.input_size)
+
+    def write_onnx(tmp: Path) -> None:
+        torch.onnx.export(
+            onnx_model,
+            (example,),
+            str(tmp.with_suffix(".build.onnx")),
+            input_names=onnx_model.input_names,
+            output_names=onnx_model.output_names,
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            opset_version=18,
+            dynamo=True,
+            verbose=False,
+        )
+        model = onnx.load(str(tmp.with_suffix(".build.onnx")))
+        tmp.with_suffix(".build.onnx").unlink()
+        for key in ("penalty_lambda", "uncertainty", "world_model"):
+            model.metadata_props.add(key=key, value=str(metadata.get(key)))
+        model.metadata_props.add(key=POLICY_METADATA, value=text)
+        onnx.save(model, str(tmp))
+
+    onnx_path = atomic_write(folder / "policy.onnx", write_onnx)
+    meta_path = atomic_write_json(folder / "policy.json", metadata)
+    return {"jit": str(jit_path), "onnx": str(onnx_path), "metadata": str(meta_path)}
+
+
+def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
+    """Trains a MOPO-PPO policy (module docstring); resumes from ``run_dir/checkpoint.pt`` when present.
+
+    Args:
+        config: The run.
+        progress: Called with a dict after every PPO iteration (``iteration``, ``total``, ``imagination/*``,
+            ``policy/*``) and after every simulator evaluation (``sim/*``).
+
+    Returns:
+        Summary: ``run_dir``, ``iterations``, ``checkpoint``, ``exports``, ``penalty_lambda``, ``uncertainty``,
+        ``last_imagination`` and ``last_sim`` metrics.
+
+    Raises:
+        ConfigError: On an empty or missing world model, or a run folder that cannot be resumed.
+        FileExistsError: If ``run_dir`` holds a checkpoint and ``resume`` is false.
+    """
+    if not config.world_model:
+        raise ConfigError("train-policy: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
+    run_dir = Path(config.run_dir)
+    checkpoint = run_dir / "checkpoint.pt"
+    if checkpoint.exists() and not config.resume:
+        raise FileExistsError(f"{run_dir} already holds a policy run; pass resume=true or choose another run_dir")
+    device = resolve_device(config.device)
+    world_model = load_world_model(config.world_model, device)
+    if config.torch_threads > 0:
+        torch.set_num_threads(config.torch_threads)
+    seed_everything(config.seed)
+    task = make_task(world_model.meta.task)
+    data = load_imagination_data(world_model, device, config.data_path or None)
+    imagination = imagination_config(config, device)
+    windows = data.train if imagination.start_split == "train" else data.val
+    env = ImaginationEnv(imagination, world_model, task, windows, data.state_bounds)
+    stats_env = RolloutStatsVecEnv(env)
+    description = describe_run(config, env, world_model.path)
+
+    train_cfg = runner_config(config)  # type: ignore[arg-type]  # MopoConfig has the fields runner_config reads
+    train_cfg["algorithm"]["class_name"] = f"{__name__}:LoggedPPO"
+    rsl_dir = run_dir / "rsl_rl"
+    with _rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
+        runner = OnPolicyRunner(
+            stats_env, train_cfg, log_dir=str(rsl_dir) if config.tensorboard else None, device=str(device)
+        )
+    completed = 0
+    if checkpoint.exists():
+        infos = torch.load(checkpoint, map_location=device, weights_only=False).get("infos") or {}
+        if "completed_iterations" not in infos:
+            raise ConfigError(f"{checkpoint}: not a mopo train-policy checkpoint (no completed_iterations)")
+        _check_resumable(infos["mopo"]["config"], config, checkpoint)
+        runner.load(str(checkpoint), map_location=str(device))
+        completed = int(infos["completed_iterations"])
+        env.reseed(config.seed + completed)
+        env.reset()
+    runner.current_learning_iteration = completed
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / "run.json", description)
+    metrics_file = run_dir / "metrics.jsonl"
+    if metrics_file.exists():
+        kept = [row for row in read_jsonl(metrics_file) if row.get("step", 0) <= completed]
+        atomic_write_text(metrics_file, "".join(json.dumps(row) + "\n" for row in kept))
+
+    evaluator = None
+    if config.sim_eval_starts > 0:
+        eval_config = SimEvalConfig(config.sim_eval_starts, config.sim_eval_horizon, "val", config.seed)
+        evaluator = SimEvaluator.from_world_model(eval_config, imagination, world_model, data, task)
+
+    state: dict[str, Any] = {"iteration": completed, "imagination": {}, "sim": {}}
+    start = time.perf_counter()
+    with MetricLogger.to_folder(run_dir, tensorboard=config.tensorboard) as logger:
+
+        def on_update(losses: dict[str, float]) -> None:
+            state["iteration"] += 1
+            actor = runner.alg.get_policy()
+            row = stats_env.pop()
+            row.update({f"policy/loss_{name}": value for name, value in losses.items()})
+            row["policy/learning_rate"] = runner.alg.learning_rate
+            row["policy/action_std"] = float(actor.output_std.detach().mean())
+            row["policy/wall_time_s"] = time.perf_counter() - start
+            logger.log(state["iteration"], row)
+            state["imagination"] = row
+            if progress is not None:
+                progress({"iteration": state["iteration"], "total": config.iterations, **row})
+
+        runner.alg.on_update = on_update
+        first_chunk = True
+        while completed < config.iterations:
+            chunk = min(config.sim_eval_interval, config.iterations - completed)
+            with _rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
+                runner.learn(chunk, init_at_random_ep_len=config.init_at_random_ep_len and first_chunk)
+            first_chunk = False
+            completed += chunk
+            runner.current_learning_iteration = completed  # rsl-rl leaves the last index; the next chunk starts here
+            if runner.logger.writer is not None:
+                runner.logger.writer.close()  # learn() opens a new writer per call
+            if evaluator is not None:
+                policy = runner.alg.get_policy().as_jit().eval()
+                result = evaluator.evaluate(policy)
+                result.provenance = {"penalty_lambda": description["penalty_lambda"], "iteration": completed}
+                atomic_write_json(run_dir / "sim_eval" / f"iteration_{completed:06d}.json", result.to_dict())
+                sim_metrics = result.metrics("sim/")
+                logger.log(completed, sim_metrics)
+                state["sim"] = sim_metrics
+                if progress is not None:
+                    progress({"iteration": completed, "total": config.iterations, **sim_metrics})
+            infos = {
+                "completed_iterations": completed,
+                "mopo": {key: description[key] for key in ("penalty_lambda", "uncertainty", "world_model", "config")},
+            }
+            atomic_write(checkpoint, lambda tmp, infos=infos: runner.save(str(tmp), infos=infos))
+    if evaluator is not None:
+        evaluator.close()
+    metadata = {
+        **{key: description[key] for key in ("kind", "penalty_lambda", "uncertainty", "world_model")},
+        "iterations": completed,
+        "observation_dim": task.observation_dim,
+        "action_dim": task.action_dim,
+        "config": description["config"],
+        "versions": description["provenance"]["versions"],
+    }
+    exports = export_policy(runner, run_dir / "exported", metadata)
+    return {
+        "run_dir": str(run_dir),
+        "iterations": completed,
+        "checkpoint": str(checkpoint),
+        "exports": exports,
+        "penalty_lambda": description["penalty_lambda"],
+        "uncertainty": description["uncertainty"],
+        "last_imagination": state["imagination"],
+        "last_sim": state["sim"],
+    }

@@ -1,0 +1,137 @@
+"""SimEvaluator: the oracle (simulator on both sides) has zero gap; a world model's gap is finite; the bookkeeping."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from mopo.dynamics import ImaginationData, load_imagination_data
+from mopo.evaluate import (
+    EvaluateConfig,
+    Rollout,
+    SimEvalConfig,
+    SimEvaluator,
+    compare,
+    evaluate_policy,
+    load_evaluate_config,
+    load_policy,
+)
+from mopo.imagination import ImaginationConfig
+from worldmodel.config import ConfigError
+from worldmodel.data import Normalizer
+
+HISTORY = 16
+HORIZON = 24
+
+
+class LinearPolicy(torch.nn.Module):
+    """A fixed deterministic policy: tanh of a random linear map of the observation."""
+
+    def __init__(self, observation_dim: int, action_dim: int) -> None:
+        super().__init__()
+        generator = torch.Generator().manual_seed(3)
+        self.weight = torch.nn.Parameter(0.3 * torch.randn(observation_dim, action_dim, generator=generator))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(obs @ self.weight)
+
+
+@pytest.fixture(scope="module")
+def data(world_model) -> ImaginationData:
+    return load_imagination_data(world_model, "cpu")
+
+
+@pytest.fixture(scope="module")
+def policy(task) -> LinearPolicy:
+    return LinearPolicy(task.observation_dim, task.action_dim)
+
+
+def imagination(**changes: object) -> ImaginationConfig:
+    fields: dict[str, object] = dict(history=HISTORY, device="cpu", penalty_lambda=2.0)
+    fields.update(changes)
+    return ImaginationConfig(**fields)  # type: ignore[arg-type]  # test helper; the dataclass validates
+
+
+def test_oracle_gap_is_zero(world_model, data, task, policy) -> None:
+    config = SimEvalConfig(num_starts=5, horizon=HORIZON, seed=1)
+    oracle = SimEvaluator.oracle(config, imagination(), world_model, data, task)
+    result = oracle.evaluate(policy)
+    oracle.close()
+    simulated = result.simulated["return_mean"]
+    assert abs(result.gap["return"]) <= 1e-5 * max(abs(simulated), 1.0)
+    assert result.state_rmse["mean"] == pytest.approx(0.0, abs=1e-6)
+    assert result.per_start["imagined_length"] == result.per_start["simulated_length"]
+    assert result.imagined["uncertainty_mean"] == 0.0
+    # the penalty is lambda * u, and u = 0 in the simulator
+    assert result.gap["penalized_return"] == pytest.approx(result.gap["return"], abs=1e-6)
+    # the task reward tracks gymnasium's own reward (trapezoid forward velocity; envs/ant.py)
+    native = result.simulated["native_return_mean"]
+    assert abs(native - simulated) <= 0.05 * HORIZON
+
+
+def test_world_model_gap_is_finite_and_report_is_complete(world_model, data, task, policy) -> None:
+    config = SimEvalConfig(num_starts=5, horizon=HORIZON, seed=1)
+    evaluator = SimEvaluator.from_world_model(config, imagination(), world_model, data, task)
+    result = evaluator.evaluate(policy)
+    oracle = SimEvaluator.oracle(config, imagination(), world_model, data, task)
+    assert torch.equal(evaluator.histories.index, oracle.histories.index)  # the same starts on every evaluator
+    for value in (result.gap["return"], result.imagined["return_mean"], result.simulated["return_mean"]):
+        assert math.isfinite(value)
+    assert result.imagined["uncertainty_mean"] > 0
+    penalty = result.imagined["return_mean"] - result.imagined["penalized_return_mean"]
+    assert penalty > 0  # lambda = 2 and u > 0 on every taken step
+    report = result.to_dict()
+    json.dumps(report, allow_nan=False)  # NaN became null
+    assert len(report["state_rmse"]["per_step"]) == HORIZON
+    assert set(report["state_rmse"]["groups"]) == set(task.layout.slices)
+    assert report["setup"]["penalty_lambda"] == 2.0 and report["setup"]["uncertainty"] == "disagreement"
+    assert report["setup"]["num_starts"] == 5 and len(report["per_start"]["start_row"]) == 5
+    assert report["behaviour"]["iterations"] == 2 and report["behaviour"]["episode_length_limit"] == 1000
+    metrics = result.metrics("sim/")
+    assert {"sim/return", "sim/imagined_return", "sim/gap", "sim/state_rmse_mean"} <= set(metrics)
+    # the same policy and starts give the same numbers again (reseeded imagination, reset simulators)
+    again = evaluator.evaluate(policy)
+    assert again.gap == result.gap
+
+
+def test_compare_masks_steps_after_either_side_terminates(task) -> None:
+    """Hand-computed: N = 2 envs, H = 3 steps, D = 105; env 1 terminates at step 2 in imagination."""
+    horizon, count, dim = 3, 2, task.state_dim
+    normalizer = Normalizer(torch.zeros(dim), torch.full((dim,), 2.0), torch.zeros(8), torch.ones(8))
+    sim_states = torch.zeros(horizon + 1, count, dim)
+    imagined_states = sim_states.clone()
+    imagined_states[1:, 0] = 1.0  # env 0: off by 1 raw = 0.5 z-scored in every dim
+    imagined_states[3, 1] = 100.0  # env 1: off only after its termination (masked)
+    alive = torch.ones(horizon, count, dtype=torch.bool)
+    imagined_alive = alive.clone()
+    imagined_alive[2, 1] = False  # env 1 terminated at step 2 (steps 1 and 2 taken)
+    rewards = torch.ones(horizon, count)
+    imagined = Rollout(imagined_states, 2 * rewards, torch.full((horizon, count), 0.5), imagined_alive, ~alive[0])
+    simulated = Rollout(sim_states, rewards, torch.zeros(horizon, count), alive, alive[0] & False)
+    result = compare(imagined, simulated, normalizer, task, penalty_lambda=1.0)
+    assert result.per_start["imagined_length"] == [3, 2] and result.per_start["simulated_length"] == [3, 3]
+    assert result.per_start["imagined_return"] == [6.0, 4.0]
+    assert result.per_start["imagined_penalized_return"] == [4.5, 3.0]
+    assert result.gap["return"] == pytest.approx(((6 - 3) + (4 - 3)) / 2)
+    # steps 1, 2: envs 0 (0.5 per dim) and 1 (0) -> sqrt(0.25 / 2); step 3: env 0 only -> 0.5
+    assert result.state_rmse["per_step"] == pytest.approx([math.sqrt(0.125), math.sqrt(0.125), 0.5])
+    assert result.state_rmse["valid_starts"] == [2, 2, 1]
+    assert result.imagined["uncertainty_mean"] == pytest.approx(0.5)
+
+
+def test_lambda_alias_and_bad_input(tmp_path) -> None:
+    config = load_evaluate_config(None, ["lambda=2", "eval.horizon=8"])
+    assert config.imagination.penalty_lambda == 2.0 and config.eval.horizon == 8
+    with pytest.raises(ConfigError, match="λ must be a finite number >= 0"):
+        load_evaluate_config(None, ["lambda=-1"])
+    with pytest.raises(ConfigError, match="disagree"):
+        load_evaluate_config(None, ["lambda=1", "imagination.penalty_lambda=2"])
+    with pytest.raises(ConfigError, match="policy is empty"):
+        evaluate_policy(EvaluateConfig())
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_policy(tmp_path / "missing")
+    with pytest.raises(ConfigError, match="num_starts and horizon"):
+        SimEvalConfig(horizon=0)

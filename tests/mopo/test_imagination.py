@@ -1,0 +1,219 @@
+"""ImaginationEnv with real components: Ant task, a real MuJoCo dataset, a tiny world model, rsl-rl PPO."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from tensordict import TensorDict
+
+from envs.collect import CollectConfig, runner_config
+from mopo.imagination import ImaginationConfig, ImaginationEnv, make_imagination_env
+from worldmodel.config import ConfigError
+
+
+def random_actions(env: ImaginationEnv, seed: int = 0) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    return torch.rand(env.num_envs, env.num_actions, generator=generator) * 2 - 1
+
+
+def encode_history(env: ImaginationEnv, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hidden after the first history - 1 pairs and the raw last state of the spans starting at ``rows``."""
+    batch = env.windows.rows(rows.numpy(), env.config.history)
+    _, hidden = env.model.encode(batch.states[:, :-1], batch.actions[:, :-1])
+    return hidden, env.normalizer.denormalize_states(batch.states[:, -1])
+
+
+def test_shapes_dtypes_and_describe(make_env) -> None:
+    env = make_env()
+    obs = env.get_observations()
+    assert isinstance(obs, TensorDict) and obs["policy"].shape == (8, 105) and obs["policy"].dtype == torch.float32
+    obs, rewards, dones, extras = env.step(random_actions(env))
+    assert obs["policy"].shape == (8, 105)
+    assert rewards.shape == (8,) and rewards.dtype == torch.float32
+    assert dones.shape == (8,) and dones.dtype == torch.long
+    assert extras["time_outs"].dtype == torch.bool and extras["terminated"].dtype == torch.bool
+    for key in ("raw_reward", "penalty", "uncertainty"):
+        assert extras[key].shape == (8,)
+    assert extras["next_state"].shape == (8, 105) and extras["action"].shape == (8, 8)
+    assert {
+        "/imagination/raw_reward",
+        "/imagination/penalty",
+        "/imagination/uncertainty",
+        "/imagination/episode_length",
+        "/imagination/out_of_range_terminations",
+    } <= set(extras["log"])
+    assert env.max_episode_length == 20 and env.episode_length_buf.dtype == torch.long
+    info = env.describe()
+    assert info["penalty_lambda"] == 1.0 and info["uncertainty"] == "disagreement"
+    assert info["imagination"]["horizon"] == 20 and env.cfg == info
+    with pytest.raises(ValueError, match=r"actions must have shape \(8, 8\)"):
+        env.step(torch.zeros(8, 7))
+
+
+def test_reward_is_the_task_reward_and_penalty_is_lambda_u(make_env, task) -> None:
+    plain, penalized = make_env(penalty_lambda=0.0), make_env(penalty_lambda=2.0)
+    assert torch.equal(plain.state, penalized.state)
+    for step in range(3):
+        state = plain.state.clone()
+        actions = random_actions(plain, step)
+        _, r0, d0, e0 = plain.step(actions)
+        _, r2, d2, e2 = penalized.step(actions)
+        total, terms = task.reward(state, e0["action"], e0["next_state"])
+        torch.testing.assert_close(r0, total)
+        torch.testing.assert_close(sum(terms.values()), total)
+        assert torch.equal(e0["uncertainty"], e2["uncertainty"]) and (e0["uncertainty"] > 0).all()
+        torch.testing.assert_close(r0 - r2, 2.0 * e0["uncertainty"])
+        assert torch.equal(d0, d2)
+
+
+@pytest.mark.parametrize("uncertainty", ["disagreement", "max_std"])
+@pytest.mark.parametrize("prediction", ["random_head", "mean", "sample"])
+def test_prediction_and_uncertainty_modes(make_env, uncertainty, prediction) -> None:
+    env = make_env(uncertainty=uncertainty, prediction=prediction, termination="either")
+    state, hidden, heads = env.state.clone(), env.hidden.clone(), env.head.clone()
+    _, rewards, _, extras = env.step(random_actions(env))
+    normalizer = env.normalizer
+    members, _ = env.model.step(
+        hidden, normalizer.normalize_states(state), normalizer.normalize_actions(extras["action"])
+    )
+    expected_u = (
+        members.mean.var(dim=0, unbiased=False).mean(dim=-1)
+        if uncertainty == "disagreement"
+        else (members.log_std.exp().norm(dim=-1).amax(dim=0))
+    )
+    torch.testing.assert_close(extras["uncertainty"], expected_u)
+    own = members.mean[heads, torch.arange(env.num_envs)]
+    expected = {"random_head": own, "mean": members.mean.mean(dim=0)}.get(prediction)
+    if expected is not None:
+        clamped = torch.clamp(normalizer.denormalize_states(expected), env.state_low, env.state_high)
+        torch.testing.assert_close(extras["next_state"], clamped)
+    else:
+        assert not torch.allclose(extras["next_state"], normalizer.denormalize_states(own))
+    assert torch.isfinite(rewards).all()
+
+
+def test_start_states_are_real_histories_with_warmed_hidden(make_env, ant_dataset) -> None:
+    env = make_env()
+    hidden, state = encode_history(env, env.start_row)
+    torch.testing.assert_close(env.hidden, hidden)
+    torch.testing.assert_close(env.state, state)
+    rows = env.start_row.numpy() + env.config.history - 1
+    np.testing.assert_allclose(env.state.numpy(), ant_dataset.states[rows], rtol=1e-5, atol=1e-5)
+    assert not torch.equal(env.hidden, torch.zeros_like(env.hidden))
+
+
+def test_auto_reset_touches_only_done_envs(make_env, identity_world_model) -> None:
+    env = make_env(model=identity_world_model, horizon=5, range_margin=math.inf)
+    env.episode_length_buf = torch.tensor([4, 0, 4, 0, 0, 0, 4, 0])
+    resetting = torch.tensor([True, False, True, False, False, False, True, False])
+    state, hidden, rows = env.state.clone(), env.hidden.clone(), env.start_row.clone()
+    _, _, dones, extras = env.step(torch.zeros(8, 8))
+    assert torch.equal(dones.bool(), resetting) and torch.equal(extras["time_outs"], resetting)
+    assert not extras["terminated"].any()
+    torch.testing.assert_close(extras["next_state"], state)  # the identity model predicts the current state
+    _, stepped = env.model.step(
+        hidden, env.normalizer.normalize_states(state), env.normalizer.normalize_actions(torch.zeros(8, 8))
+    )
+    keep = ~resetting
+    assert torch.equal(env.start_row[keep], rows[keep])
+    torch.testing.assert_close(env.hidden[:, keep], stepped[:, keep])
+    torch.testing.assert_close(env.state[keep], state[keep])
+    assert not torch.equal(env.start_row[resetting], rows[resetting])
+    warmed, start = encode_history(env, env.start_row[resetting])
+    torch.testing.assert_close(env.hidden[:, resetting], warmed)
+    torch.testing.assert_close(env.state[resetting], start)
+    assert torch.equal(env.episode_length_buf, torch.where(resetting, 0, 1))
+
+
+def test_reset_with_given_histories_and_time_out_at_horizon(make_env, identity_world_model) -> None:
+    env = make_env(model=identity_world_model, horizon=3, range_margin=math.inf)
+    histories = env.windows.rows(np.array([env.start_row[0].item()] * 2), env.config.history)
+    before = env.state.clone()
+    env.reset(torch.tensor([5, 6]), histories)
+    torch.testing.assert_close(env.state[5], before[0])
+    torch.testing.assert_close(env.state[6], before[0])
+    assert torch.equal(env.state[:5], before[:5])
+    with pytest.raises(ValueError, match="histories must have states"):
+        env.reset(torch.tensor([1]), histories)
+    for step in range(1, 4):
+        _, _, dones, extras = env.step(torch.zeros(8, 8))
+        assert bool(extras["time_outs"].all()) == (step == 3) and bool(dones.all()) == (step == 3)
+    assert torch.equal(env.episode_length_buf, torch.zeros(8, dtype=torch.long))
+    assert extras["log"]["/imagination/episode_length"].tolist() == [3.0] * 8
+    assert env.termination_counts()["time_outs"] == 8
+
+
+def test_out_of_range_states_terminate_and_are_counted(make_env, identity_world_model, task) -> None:
+    env = make_env(model=identity_world_model, range_margin=0.5)
+    histories = env.sample_histories(1)
+    histories.states[0, -1, task.layout.joint_pos.start] += 1e4  # far outside the data, finite
+    env.reset(torch.tensor([2]), histories)
+    _, rewards, dones, extras = env.step(torch.zeros(8, 8))
+    assert dones.tolist() == [0, 0, 1, 0, 0, 0, 0, 0]
+    assert extras["log"]["/imagination/out_of_range_terminations"].item() == 1.0
+    assert env.termination_counts()["out_of_range_terminations"] == 1
+    assert (extras["next_state"] <= env.state_high).all() and torch.isfinite(rewards).all()
+
+
+def test_nonfinite_predictions_never_reach_ppo(make_env) -> None:
+    env = make_env()
+    env.hidden[:, 3] = math.nan  # one env's recurrent state is corrupted
+    state = env.state.clone()
+    obs, rewards, dones, extras = env.step(random_actions(env))
+    assert dones[3] == 1 and extras["log"]["/imagination/nonfinite_terminations"].item() == 1.0
+    assert torch.equal(extras["next_state"][3], state[3]) and extras["uncertainty"][3] == 0
+    for tensor in (obs["policy"], rewards, extras["uncertainty"], extras["next_state"], env.hidden):
+        assert torch.isfinite(tensor).all()
+
+    broken = copy.deepcopy(env.world_model)
+    with torch.no_grad():
+        broken.model.head[-1].weight.mul_(1e38)  # every prediction overflows to inf / nan
+    env = make_env(model=broken)
+    for _ in range(3):
+        obs, rewards, dones, extras = env.step(torch.full((8, 8), 1e30))  # huge actions are clipped
+        assert dones.all() and torch.isfinite(obs["policy"]).all() and torch.isfinite(rewards).all()
+        assert (extras["action"] == 1.0).all()
+    assert env.termination_counts()["nonfinite_terminations"] == 24
+
+
+def test_learned_termination_needs_a_head(make_env, world_model) -> None:
+    headless = copy.deepcopy(world_model)
+    headless.model.has_termination = False
+    with pytest.raises(ConfigError, match="termination head"):
+        make_env(model=headless, termination="learned")
+    with pytest.raises(ConfigError, match="prediction"):
+        ImaginationConfig(prediction="best")
+
+
+def test_same_seed_same_rollout(make_env) -> None:
+    runs = []
+    for _ in range(2):
+        env = make_env(prediction="sample", horizon=2)
+        runs.append([env.step(random_actions(env, i))[1] for i in range(4)])
+    for a, b in zip(*runs, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_make_imagination_env_uses_the_models_data(world_model, task) -> None:
+    env = make_imagination_env(ImaginationConfig(num_envs=4, device="cpu", start_split="val"), world_model, task)
+    assert env.num_envs == 4 and env.describe()["start_segments"] >= 1
+
+
+def test_rsl_rl_ppo_trains_in_imagination_and_reloads(make_env, tmp_path) -> None:
+    env = make_env(num_envs=16, horizon=12)
+    config = runner_config(CollectConfig(num_envs=16, iterations=2, num_steps_per_env=8, tensorboard=False))
+    config["actor"]["hidden_dims"] = config["critic"]["hidden_dims"] = [32]
+    runner = OnPolicyRunner(env, config, log_dir=str(tmp_path), device="cpu")
+    runner.learn(2)
+    path = tmp_path / "policy.pt"
+    runner.save(str(path), infos={"imagination": env.describe()})
+    fresh = OnPolicyRunner(make_env(num_envs=16, horizon=12), config, log_dir=None, device="cpu")
+    infos = fresh.load(str(path))
+    assert infos["imagination"]["penalty_lambda"] == 1.0
+    obs = env.get_observations()
+    torch.testing.assert_close(fresh.get_inference_policy()(obs), runner.get_inference_policy()(obs))
