@@ -18,7 +18,7 @@ from worldmodel.data import Normalizer
 from worldmodel.dataset import DatasetMeta
 from worldmodel.model import ModelConfig, WorldModel
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
 
 
 def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
@@ -65,7 +65,10 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
     meta = DatasetMeta(**meta_data)
     model_config = from_dict(ModelConfig, state["model_config"], f"{path}: model_config")
     model = WorldModel(model_config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination)
-    model.load_state_dict(state["model"])
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as error:
+        raise ConfigError(f"{path}: the weights do not fit the model config stored with them ({error})") from error
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
     return LoadedWorldModel(model, normalizer, meta, state["config"], path)

@@ -37,7 +37,7 @@ Kind = Literal["ensemble", "mc_dropout"]
 Backbone = Literal["shared", "independent"]
 Activation = Literal["elu", "relu", "silu"]
 Feedback = Literal["mean", "random_head"]
-StateLoss = Literal["nll", "mse"]
+StateLoss = Literal["nll", "beta_nll", "mse"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 _ACTIVATIONS = {"elu": F.elu, "relu": F.relu, "silu": F.silu}
@@ -283,6 +283,16 @@ class WorldModel(nn.Module):
             self.head = nn.ModuleList(EnsembleLinear(self.num_members, a, b) for a, b in itertools.pairwise(sizes))
         else:
             self.head = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
+        # (D,) bool: state dims held constant (zero std in the training data, data.constant_dims=passthrough):
+        # predicted as the last state with the smallest std and left out of the losses. A buffer, so
+        # checkpoints carry it; set with fix_dims().
+        self.register_buffer("fixed_dims", torch.zeros(state_dim, dtype=torch.bool))
+
+    def fix_dims(self, dims: list[int]) -> None:
+        """Holds the given state dims constant (see :attr:`fixed_dims`)."""
+        self.fixed_dims.zero_()
+        if dims:
+            self.fixed_dims[torch.as_tensor(dims, dtype=torch.long)] = True
 
     def initial_hidden(self, batch: int, device: torch.device | str | None = None) -> Tensor:
         """Zero hidden state: (layers, B, H) for a shared backbone, (E, layers, B, H) for independent ones."""
@@ -383,10 +393,10 @@ class WorldModel(nn.Module):
                 x = F.dropout(self._activation(layer(x)), self.config.dropout, training=True)
             out = self.head[-1](x)
         d = self.state_dim
-        mean = last_state + out[..., :d]
+        mean = last_state + out[..., :d].masked_fill(self.fixed_dims, 0.0)
         low, high = self.config.min_log_std, self.config.max_log_std
         log_std = low + F.softplus(out[..., d : 2 * d] - low)
-        log_std = high - F.softplus(high - log_std)
+        log_std = (high - F.softplus(high - log_std)).masked_fill(self.fixed_dims, low)
         termination = out[..., 2 * d] if self.has_termination else None
         start = 2 * d + int(self.has_termination)
         contacts = out[..., start:] if self.contact_dim else None
@@ -437,6 +447,13 @@ def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> Wo
     return WorldModel.from_checkpoint(torch.load(path, map_location=map_location, weights_only=False), map_location)
 
 
+def _mean_over_dims(values: Tensor, dims: Tensor | None) -> Tensor:
+    """(E, B, D) -> (E, B): mean over the state dims selected by the (D,) bool mask ``dims`` (all when None)."""
+    if dims is None:
+        return values.mean(dim=-1)
+    return (values * dims).sum(dim=-1) / dims.sum().clamp_min(1)
+
+
 def _weighted_mean(per_sample: Tensor, weights: Tensor | None) -> Tensor:
     """per_sample (E, B) -> scalar: per-member weighted mean over B (bootstrap counts), then mean over E."""
     if weights is None:
@@ -448,39 +465,69 @@ def _weighted_mean(per_sample: Tensor, weights: Tensor | None) -> Tensor:
     return ((per_sample * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1e-8)).mean()
 
 
-def gaussian_nll(prediction: Prediction, target: Tensor, weights: Tensor | None = None) -> Tensor:
+def gaussian_nll(
+    prediction: Prediction, target: Tensor, weights: Tensor | None = None, dims: Tensor | None = None
+) -> Tensor:
     """Gaussian negative log-likelihood per state dim, ``0.5 * ((y - mu) / sigma)^2 + log sigma + 0.5 * log(2 pi)``.
 
     Args:
         prediction: Members (E, B, D).
         target: Normalized target state. Shape: (B, D).
         weights: Optional per-(member, sample) bootstrap weights (E, B).
+        dims: Optional (D,) bool mask of the state dims that count (the model's informative dims).
 
     Returns:
         Scalar: mean over D, weighted mean over B per member, mean over E.
     """
     z = (target - prediction.mean) * torch.exp(-prediction.log_std)
     nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
-    return _weighted_mean(nll.mean(dim=-1), weights)
+    return _weighted_mean(_mean_over_dims(nll, dims), weights)
 
 
-def mse(prediction: Prediction, target: Tensor, weights: Tensor | None = None) -> Tensor:
+def beta_nll(
+    prediction: Prediction,
+    target: Tensor,
+    weights: Tensor | None = None,
+    dims: Tensor | None = None,
+    beta: float = 0.5,
+) -> Tensor:
+    """β-NLL (Seitzer et al., 2022): the Gaussian NLL per dim weighted by ``stop_grad(sigma^(2 beta))``.
+
+    With plain NLL the mean's gradient is scaled by 1/sigma^2, so dims the model finds nearly deterministic
+    (on Ant: contact forces that are zero almost always) shrink their sigma and dominate the gradient while the
+    means of the others barely move. beta = 0.5 balances the two; beta = 1 gives the mean the MSE gradient.
+    Reduced like :func:`gaussian_nll`.
+    """
+    z = (target - prediction.mean) * torch.exp(-prediction.log_std)
+    nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
+    weight = torch.exp(2.0 * beta * prediction.log_std).detach()
+    return _weighted_mean(_mean_over_dims(nll * weight, dims), weights)
+
+
+def mse(prediction: Prediction, target: Tensor, weights: Tensor | None = None, dims: Tensor | None = None) -> Tensor:
     """Squared error of every member's mean, reduced like :func:`gaussian_nll`. target (B, D), weights (E, B)."""
-    return _weighted_mean((target - prediction.mean).square().mean(dim=-1), weights)
+    return _weighted_mean(_mean_over_dims((target - prediction.mean).square(), dims), weights)
 
 
 def state_loss(
-    prediction: Prediction, target: Tensor, kind: StateLoss = "nll", weights: Tensor | None = None
+    prediction: Prediction,
+    target: Tensor,
+    kind: StateLoss = "nll",
+    weights: Tensor | None = None,
+    dims: Tensor | None = None,
 ) -> Tensor:
     """The state term of one predicted step: :func:`gaussian_nll` (``nll``) or :func:`mse` (``mse``).
 
     Args:
         prediction: Members (E, B, D).
         target: Normalized target state (B, D).
-        kind: ``nll`` or ``mse``.
+        kind: ``nll``, ``beta_nll`` (beta 0.5) or ``mse``.
         weights: Optional bootstrap weights (E, B).
+        dims: Optional (D,) bool mask of the state dims that count.
     """
-    return (gaussian_nll if kind == "nll" else mse)(prediction, target, weights)
+    if kind == "beta_nll":
+        return beta_nll(prediction, target, weights, dims)
+    return (gaussian_nll if kind == "nll" else mse)(prediction, target, weights, dims)
 
 
 def auxiliary_losses(

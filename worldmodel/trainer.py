@@ -78,8 +78,9 @@ class OptimConfig:
 class LossConfig:
     """Loss terms; keys of the loss dict match these weights."""
 
-    state: Literal["nll", "mse"] = "nll"
-    """Gaussian negative log-likelihood (true NLL, with the log-std terms) or mean squared error."""
+    state: Literal["nll", "beta_nll", "mse"] = "nll"
+    """Gaussian negative log-likelihood (true NLL, with the log-std terms), β-NLL (β = 0.5, the NLL weighted by
+    the detached variance^β so near-deterministic dims do not starve the others) or mean squared error."""
     termination_weight: float = 1.0
     """Weight of the termination head's BCE (when the dataset has termination)."""
     contact_weight: float = 1.0
@@ -156,6 +157,8 @@ class Trainer:
         self.model = WorldModel(
             config.model, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination
         ).to(self.device)
+        self.model.fix_dims(self.normalizer.constant_state_dims)
+        self.informative_dims = ~self.model.fixed_dims
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
         )
@@ -198,7 +201,7 @@ class Trainer:
 
         def on_step(step: int, prediction, target_row: int) -> None:
             target = batch.states[:, target_row]
-            step_terms = {"state": state_loss(prediction, target, loss_config.state, weights)}
+            step_terms = {"state": state_loss(prediction, target, loss_config.state, weights, self.informative_dims)}
             step_terms.update(
                 auxiliary_losses(
                     prediction,
