@@ -1,10 +1,12 @@
 """Data collection: PPO (rsl-rl) in the simulator, with every transition it sees logged to a dataset.
 
 The paper's datasets (Sec. "Dataset") are the full training history of a PPO agent, from the first
-random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on a :class:`GymVecEnv`
-wrapped by :class:`RecordingVecEnv`, whose ``step`` hands each :class:`~envs.vec_env.Transition` to a
+random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on the task's vectorized simulator
+(``task.make_vec_env``: :class:`~envs.vec_env.GymVecEnv` for Ant, :class:`~envs.batched_sim.BatchedVecEnv` for
+ANYmal) wrapped by :class:`RecordingVecEnv`, whose ``step`` hands each :class:`~envs.vec_env.Transition` to a
 :class:`SegmentRecorder`. Segments follow CONTRACTS.md ("Data conventions"): L rows, the last action
-zero-padded, ``terminated`` set on the last row of a segment that ended by termination. A segment ends at
+zero-padded, ``terminated`` set on the last row of a segment that ended by termination, and for tasks with
+contacts one row of contact flags per state. A segment ends at
 termination, at the time-out, or when it reaches ``max_segment_length`` rows; a cut segment's last state
 is also the first row of the next one, so no transition is lost: the dataset holds exactly one
 transition per simulator step.
@@ -36,7 +38,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from envs.task import Task, make_task, task_names
-from envs.vec_env import GymVecEnv, Transition
+from envs.vec_env import Transition
 from worldmodel.config import ConfigError, to_dict
 from worldmodel.dataset import DatasetMeta, DatasetWriter
 from worldmodel.io import provenance, resolve_device, seed_everything
@@ -113,7 +115,10 @@ class CollectConfig:
     task: str = "ant"
     """Registered task name (``envs.task_names()``)."""
     num_envs: int = 16
-    """N, simulators stepped in parallel (one process, a Python loop)."""
+    """N, simulators stepped in parallel in one process (``task.make_vec_env``: a Python loop for Ant, a C loop on
+    ``sim_threads`` threads for ANYmal)."""
+    sim_threads: int = 1
+    """Threads that step the simulators where the task's vectorized simulator supports it (ANYmal); >= 1."""
     iterations: int = 100
     """PPO iterations (rollout + update)."""
     num_steps_per_env: int = 64
@@ -147,6 +152,7 @@ class CollectConfig:
             "num_envs": self.num_envs,
             "iterations": self.iterations,
             "num_steps_per_env": self.num_steps_per_env,
+            "sim_threads": self.sim_threads,
             "ppo.num_learning_epochs": self.ppo.num_learning_epochs,
             "ppo.num_mini_batches": self.ppo.num_mini_batches,
         }
@@ -223,27 +229,35 @@ class SegmentRecorder:
     """
 
     def __init__(self, writer: DatasetWriter, task: Task, num_envs: int, max_segment_length: int) -> None:
-        if task.contact_dim > 0:
-            raise NotImplementedError(
-                f"task {task.name!r} has contacts (contact_dim={task.contact_dim}); the collector records none yet"
-            )
         self.writer = writer
         self.task = task
         self.max_segment_length = max_segment_length
         self._states = np.zeros((num_envs, max_segment_length, task.state_dim), dtype=np.float32)
         self._actions = np.zeros((num_envs, max_segment_length, task.action_dim), dtype=np.float32)
+        self._contacts = np.zeros((num_envs, max_segment_length, task.contact_dim), dtype=np.float32)
         self._rows = np.zeros(num_envs, dtype=np.int64)
         self.num_segments = 0
         self.num_transitions = 0
 
     def record(self, transition: Transition) -> None:
-        """Adds one vectorized step; closes the segments of envs whose episode ended or that hit the cap."""
+        """Adds one vectorized step; closes the segments of envs whose episode ended or that hit the cap.
+
+        Raises:
+            ValueError: If the task has contacts and the transition carries none.
+        """
         n = self._rows
         envs = np.arange(len(n))
+        with_contacts = self.task.contact_dim > 0
+        if with_contacts and (transition.contacts is None or transition.next_contacts is None):
+            raise ValueError(f"task {self.task.name!r} has contacts but the simulator's transition carries none")
         self._states[envs, n] = transition.states
         self._actions[envs, n] = transition.actions
+        if with_contacts:
+            self._contacts[envs, n] = transition.contacts
         n += 1
         self._states[envs, n] = transition.next_states
+        if with_contacts:
+            self._contacts[envs, n] = transition.next_contacts
         self.num_transitions += len(n)
         ended = transition.terminated | transition.truncated
         full = n + 1 >= self.max_segment_length
@@ -253,6 +267,7 @@ class SegmentRecorder:
                 n[i] = 0
             else:
                 self._states[i, 0] = self._states[i, n[i]]
+                self._contacts[i, 0] = self._contacts[i, n[i]]
                 n[i] = 0
 
     def _emit(self, i: int, terminated: bool) -> None:
@@ -261,7 +276,10 @@ class SegmentRecorder:
         if self.task.has_termination:
             flags = np.zeros(length, dtype=bool)
             flags[-1] = terminated
-        self.writer.append_segment(self._states[i, :length], self._actions[i, :length], terminated=flags)
+        contacts = self._contacts[i, :length] if self.task.contact_dim > 0 else None
+        self.writer.append_segment(
+            self._states[i, :length], self._actions[i, :length], terminated=flags, contacts=contacts
+        )
         self.num_segments += 1
 
     def close_open_segments(self) -> None:
@@ -297,7 +315,8 @@ ProgressCallback = Callable[[CollectProgress], None]
 
 
 class RecordingVecEnv(VecEnv):
-    """Wraps a :class:`GymVecEnv`: every ``step`` also goes to a recorder; each rollout end to a callback.
+    """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step`` also goes to a recorder; each
+    rollout end to a callback.
 
     ``on_rollout_end()`` is called after every ``rollout_steps`` steps, i.e. after each PPO rollout (the
     runner calls ``step`` exactly ``num_steps_per_env`` times per iteration).
@@ -305,7 +324,7 @@ class RecordingVecEnv(VecEnv):
 
     def __init__(
         self,
-        env: GymVecEnv,
+        env: VecEnv,
         record: Callable[[Transition], None],
         rollout_steps: int,
         on_rollout_end: Callable[[], None],
@@ -392,7 +411,7 @@ def collect(
         contextlib.closing(JsonlWriter(out / "behaviour.jsonl")) as behaviour,
     ):
         recorder = SegmentRecorder(writer, task, config.num_envs, config.max_segment_length)
-        sim = GymVecEnv(task, config.num_envs, seed=config.seed, device=device)
+        sim = task.make_vec_env(config.num_envs, seed=config.seed, device=device, num_threads=config.sim_threads)
         episode_return = np.zeros(config.num_envs)
         rollout_returns: list[np.ndarray] = []
         rollout_rewards: list[float] = []

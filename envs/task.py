@@ -21,6 +21,7 @@ from typing import Any, TypeVar
 import gymnasium
 import numpy as np
 import torch
+from rsl_rl.env import VecEnv
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,44 @@ class Task(ABC):
     @abstractmethod
     def state_from_env(self, env: gymnasium.Env, obs: np.ndarray) -> np.ndarray:
         """The task state (D,) float64 of ``env`` right after it returned the observation ``obs``."""
+
+    def make_vec_env(
+        self, num_envs: int, seed: int = 0, device: str | torch.device = "cpu", num_threads: int = 1
+    ) -> VecEnv:
+        """``num_envs`` simulators behind rsl-rl's ``VecEnv`` (default: a :class:`~envs.vec_env.GymVecEnv`, a Python
+        loop over :meth:`make_env`; tasks with a batched simulator override this). ``num_threads`` is a hint for
+        simulators that step in parallel threads; the default ignores it."""
+        from envs.vec_env import GymVecEnv  # envs.vec_env imports this module
+
+        return GymVecEnv(self, num_envs, seed=seed, device=device)
+
+    # Per-env context: quantities the reward or the policy observation need that are not in the state (commands,
+    # the previous action, feet air times, ...). The task owns them; whoever steps the task (the simulator, the
+    # imagination) creates one context, passes it as ``context=`` to reward() and policy_observation(), calls
+    # advance_context() after computing the reward of a step and reset_context() for envs that reset. Tasks
+    # without such quantities (Ant) keep these defaults: no context.
+
+    def initial_context(
+        self, num_envs: int, device: str | torch.device = "cpu", generator: torch.Generator | None = None
+    ) -> Any:
+        """A fresh context for ``num_envs`` envs on ``device`` (random draws from ``generator``); None if unused."""
+        return None
+
+    def reset_context(
+        self, context: Any, env_ids: torch.Tensor, generator: torch.Generator | None = None, **start: Any
+    ) -> None:
+        """Resets the envs ``env_ids`` (M,) of ``context`` in place; ``start`` holds task-specific start data."""
+        return None
+
+    def advance_context(
+        self,
+        context: Any,
+        action: torch.Tensor,
+        contacts: torch.Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        """Moves ``context`` on by one step in place, after the reward: ``action`` (N, A), ``contacts`` (N, C)."""
+        return None
 
     @property
     def observation_dim(self) -> int:

@@ -40,6 +40,8 @@ class Transition:
         rewards: Simulator rewards r_t. Shape: (N,) float64.
         terminated: s_{t+1} is terminal. Shape: (N,) bool.
         truncated: The episode timed out at s_{t+1} (and did not terminate). Shape: (N,) bool.
+        contacts: Contact flags of s_t, for tasks with contacts (``task.contact_dim`` C > 0). Shape: (N, C).
+        next_contacts: Contact flags of s_{t+1}, before any automatic reset. Shape: (N, C).
     """
 
     states: np.ndarray
@@ -48,6 +50,8 @@ class Transition:
     rewards: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    contacts: np.ndarray | None = None
+    next_contacts: np.ndarray | None = None
 
 
 class GymVecEnv(VecEnv):
