@@ -396,6 +396,18 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
                 progress({"iteration": state["iteration"], "total": config.iterations, **row})
 
         runner.alg.on_update = on_update
+        runner_log = runner.logger.log
+
+        def log_iteration_times(*args: Any, **kwargs: Any) -> None:
+            # rsl-rl times each iteration's rollout collection and PPO update and hands both to its logger
+            # after update(); they are logged here, at the iteration's step, beside the imagination metrics.
+            logger.log(
+                state["iteration"],
+                {"policy/collection_time_s": kwargs["collect_time"], "policy/update_time_s": kwargs["learn_time"]},
+            )
+            runner_log(*args, **kwargs)
+
+        runner.logger.log = log_iteration_times
         first_chunk = True
         while completed < config.iterations:
             chunk = min(config.sim_eval_interval, config.iterations - completed)

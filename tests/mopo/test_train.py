@@ -92,6 +92,9 @@ def test_run_writes_metrics_with_imagined_and_sim_returns(trained) -> None:
         assert np.isfinite(row["sim/return"]) and np.isfinite(row["sim/imagined_return"])
         assert row["sim/gap"] == pytest.approx(row["sim/imagined_return"] - row["sim/return"], abs=1e-4)
     assert [update["iteration"] for update in updates if "sim/return" in update] == [2, 3]
+    timing_rows = [row for row in rows if "policy/collection_time_s" in row]
+    assert [row["step"] for row in timing_rows] == [1, 2, 3]
+    assert all(row["policy/collection_time_s"] > 0 and row["policy/update_time_s"] > 0 for row in timing_rows)
     report = json.loads((run_dir / "sim_eval" / "iteration_000002.json").read_text())
     assert report["setup"]["penalty_lambda"] == 0.5 and report["setup"]["uncertainty"] == "disagreement"
     run = json.loads((run_dir / "run.json").read_text())
