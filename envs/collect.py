@@ -38,7 +38,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from envs.task import Task, make_task, task_names
-from envs.vec_env import Transition
+from envs.vec_env import Transition, VecEnvWrapper
 from worldmodel.config import ConfigError, to_dict
 from worldmodel.dataset import DatasetMeta, DatasetWriter
 from worldmodel.io import provenance, resolve_device, seed_everything
@@ -314,7 +314,7 @@ class CollectProgress:
 ProgressCallback = Callable[[CollectProgress], None]
 
 
-class RecordingVecEnv(VecEnv):
+class RecordingVecEnv(VecEnvWrapper):
     """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step`` also goes to a recorder; each
     rollout end to a callback.
 
@@ -329,27 +329,11 @@ class RecordingVecEnv(VecEnv):
         rollout_steps: int,
         on_rollout_end: Callable[[], None],
     ) -> None:
-        self.env = env
-        self.num_envs = env.num_envs
-        self.num_actions = env.num_actions
-        self.max_episode_length = env.max_episode_length
-        self.device = env.device
-        self.cfg = env.cfg
+        super().__init__(env)
         self._record = record
         self._rollout_steps = rollout_steps
         self._on_rollout_end = on_rollout_end
         self._steps = 0
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]  # delegated to the wrapped env
-        return self.env.episode_length_buf
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.env.episode_length_buf = value
-
-    def get_observations(self) -> TensorDict:
-        return self.env.get_observations()
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         obs, rewards, dones, extras = self.env.step(actions)

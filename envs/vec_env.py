@@ -169,3 +169,33 @@ class GymVecEnv(VecEnv):
         """Closes every simulator."""
         for env in self.envs:
             env.close()
+
+
+class VecEnvWrapper(VecEnv):
+    """A pass-through rsl-rl :class:`VecEnv`: subclasses override :meth:`step` to look at every transition.
+
+    The attributes rsl-rl reads (``num_envs``, ``num_actions``, ``max_episode_length``, ``device``, ``cfg``) are
+    copied from the wrapped env; ``episode_length_buf`` is delegated, so ``init_at_random_ep_len`` reaches it.
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.max_episode_length
+        self.device = env.device
+        self.cfg = env.cfg
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]  # delegated to the wrapped env
+        return self.env.episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_length_buf = value
+
+    def get_observations(self) -> TensorDict:
+        return self.env.get_observations()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        return self.env.step(actions)

@@ -40,17 +40,17 @@ from typing import Any
 import onnx
 import torch
 from rsl_rl.algorithms import PPO
-from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from envs.collect import ActorConfig, CriticConfig, PPOConfig, runner_config
 from envs.task import make_task
+from envs.vec_env import VecEnvWrapper
 from mopo.dynamics import load_imagination_data
 from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator, map_lambda_alias
 from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
 from worldmodel.checkpoint import load_world_model
-from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.config import ConfigError, changed_keys, from_dict, merge, parse_overrides, read_yaml, to_dict
 from worldmodel.io import (
     atomic_write,
     atomic_write_json,
@@ -167,7 +167,7 @@ class LoggedPPO(PPO):
         return losses
 
 
-class RolloutStatsVecEnv(VecEnv):
+class RolloutStatsVecEnv(VecEnvWrapper):
     """Passes an :class:`ImaginationEnv` through unchanged and accumulates its ``extras["log"]`` over a rollout.
 
     :meth:`pop` returns the rollout's ``imagination/`` metrics: per-step means (reward, penalty, uncertainty),
@@ -178,24 +178,8 @@ class RolloutStatsVecEnv(VecEnv):
     EPISODE_KEYS = ("episode_length", "episode_raw_return", "episode_penalty")
 
     def __init__(self, env: ImaginationEnv) -> None:
-        self.env = env
-        self.num_envs = env.num_envs
-        self.num_actions = env.num_actions
-        self.max_episode_length = env.max_episode_length
-        self.device = env.device
-        self.cfg = env.cfg
+        super().__init__(env)
         self._logs: list[dict[str, torch.Tensor]] = []
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]  # delegated to the wrapped env
-        return self.env.episode_length_buf
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.env.episode_length_buf = value
-
-    def get_observations(self) -> TensorDict:
-        return self.env.get_observations()
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         obs, rewards, dones, extras = self.env.step(actions)
@@ -248,21 +232,7 @@ def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path
 
 
 def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> None:
-    def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in data.items():
-            if isinstance(value, dict):
-                out.update(flat(value, f"{prefix}{key}."))
-            else:
-                out[f"{prefix}{key}"] = value
-        return out
-
-    old, new = flat(saved), flat(to_dict(config))
-    changed = sorted(
-        key
-        for key in old.keys() | new.keys()
-        if old.get(key) != new.get(key) and not key.startswith(RESUMABLE_CHANGES) and key != "imagination.device"
-    )
+    changed = [key for key in changed_keys(saved, to_dict(config), RESUMABLE_CHANGES) if key != "imagination.device"]
     if changed:
         raise ConfigError(
             f"{path}: cannot resume, the config differs in {changed}; use the same config or another run_dir"

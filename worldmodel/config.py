@@ -246,6 +246,24 @@ def load_config(cls: type[T], path: str | Path | None = None, overrides: list[st
     return from_dict(cls, data, where)
 
 
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (dotted keys, as in overrides)."""
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def changed_keys(saved: dict[str, Any], current: dict[str, Any], allowed: tuple[str, ...] = ()) -> list[str]:
+    """Dotted keys whose values differ between two plain configs, leaving out those starting with ``allowed``
+    (what a resumed run may change, e.g. ``run_dir`` or ``log.``)."""
+    old, new = flatten(saved), flatten(current)
+    return sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k) and not k.startswith(allowed))
+
+
 def replace(config: T, **changes: Any) -> T:
     """A copy of ``config`` with fields changed (validated like any other input)."""
     return from_dict(type(config), merge(to_dict(config), changes), type(config).__name__)

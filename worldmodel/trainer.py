@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
-from worldmodel.config import ConfigError, to_dict
+from worldmodel.config import ConfigError, changed_keys, to_dict
 from worldmodel.data import DataConfig, WindowData, load_splits
 from worldmodel.evaluate import chunked, rollout_errors, subset
 from worldmodel.flops import training_flops
@@ -400,12 +400,7 @@ class Trainer:
             return False
         state = load_checkpoint(path, self.device)
         check_checkpoint_fits(state, self.dataset.meta, str(path))
-        saved, current = _flatten(state["config"]), _flatten(to_dict(self.config))
-        changed = sorted(
-            key
-            for key in saved.keys() | current.keys()
-            if saved.get(key) != current.get(key) and not key.startswith(RESUMABLE_CHANGES)
-        )
+        changed = changed_keys(state["config"], to_dict(self.config), RESUMABLE_CHANGES)
         if changed:
             raise ConfigError(
                 f"{path} was written with a different config (changed: {changed}); "
@@ -498,13 +493,3 @@ def _row_step(line: str) -> int:
         return int(json.loads(line)["step"])
     except (ValueError, KeyError, TypeError):
         return 1 << 62
-
-
-def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat = {}
-    for key, value in data.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
