@@ -352,7 +352,7 @@ def collect(
     Args:
         config: The run (validated on construction).
         out_dir: Output folder; defaults to ``config.out_dir``.
-        progress: Called after each PPO rollout with a :class:`CollectProgress` (e.g. :class:`TqdmProgress`).
+        progress: Called after each PPO rollout with a :class:`CollectProgress` (the CLI draws a progress bar from it).
 
     Returns:
         Summary: ``out_dir``, ``dataset`` (path), ``transitions``, ``segments``, ``iterations``, ``wall_s``,
@@ -479,25 +479,3 @@ def _rsl_rl_console(log_dir: Path | None) -> contextlib.AbstractContextManager:
         target = stack.enter_context((log_dir / "rsl_rl.log").open("w"))
     stack.enter_context(contextlib.redirect_stdout(target))
     return stack
-
-
-class TqdmProgress:
-    """A :data:`ProgressCallback` drawing a tqdm bar over transitions (for the CLI and benchmarks)."""
-
-    def __init__(self, total_transitions: int, **tqdm_kwargs: Any) -> None:
-        from tqdm import tqdm
-
-        self._bar = tqdm(total=total_transitions, unit="tr", unit_scale=True, **tqdm_kwargs)
-
-    def __call__(self, update: CollectProgress) -> None:
-        self._bar.set_postfix(
-            it=f"{update.iteration}/{update.iterations}",
-            ret=f"{update.mean_return:.1f}",
-            tps=f"{update.transitions_per_second:.0f}",
-            refresh=False,
-        )
-        self._bar.update(update.transitions - self._bar.n)
-
-    def close(self) -> None:
-        """Closes the bar."""
-        self._bar.close()

@@ -39,14 +39,23 @@ def _progress_bar(total: int, description: str, fields: Callable[[dict[str, Any]
 
 
 def _run_collect(args: argparse.Namespace) -> int:
-    from envs.collect import CollectConfig, TqdmProgress, collect
+    from envs.collect import CollectConfig, CollectProgress, collect
 
     config = load_config(CollectConfig, args.config, args.overrides)
-    progress = TqdmProgress(config.iterations * config.num_envs * config.num_steps_per_env, desc="collect")
-    try:
-        summary = collect(config, progress=progress)
-    finally:
-        progress.close()
+    total = config.iterations * config.num_envs * config.num_steps_per_env
+    bar = tqdm(total=total, desc="collect", unit="tr", unit_scale=True, dynamic_ncols=True)
+
+    def update(info: CollectProgress) -> None:
+        bar.set_postfix(
+            it=f"{info.iteration}/{info.iterations}",
+            ret=f"{info.mean_return:.1f}",
+            tps=f"{info.transitions_per_second:.0f}",
+            refresh=False,
+        )
+        bar.update(info.transitions - bar.n)
+
+    with bar:
+        summary = collect(config, progress=update)
     from worldmodel.dataset import TrajectoryDataset
 
     summary["dataset_summary"] = TrajectoryDataset.open(summary["dataset"]).summary()
