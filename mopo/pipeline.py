@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from envs.collect import CollectConfig, collect
-from mopo.sweep import load_sweep_config, run_sweep
+from mopo.sweep import cell_name, load_sweep_config, run_sweep
 from worldmodel.config import ConfigError, load_config, to_dict
 from worldmodel.dataset import DatasetError, TrajectoryDataset
 from worldmodel.evaluate import EvalConfig, evaluate_runs
@@ -68,7 +68,14 @@ def _dataset_complete(path: Path) -> bool:
 def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
     """Runs (or resumes) every stage and writes the report; returns the report's summary."""
     out = Path(config.out)
-    timings: dict[str, float] = {}
+    timings_file = out / "timings.json"
+    # Seconds each stage took when it last did work; a skipped (finished) stage keeps its earlier time.
+    timings: dict[str, float] = json.loads(timings_file.read_text()) if timings_file.exists() else {}
+
+    def record(stage: str, start: float, ran: bool = True) -> None:
+        if ran or stage not in timings:
+            timings[stage] = time.perf_counter() - start
+        atomic_write_json(timings_file, timings)
 
     def report(stage: str) -> Callable[[Any], None] | None:
         if progress is None:
@@ -80,9 +87,10 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         CollectConfig, config.collect, [*config.collect_overrides, f"out_dir={out / 'collect'}", "overwrite=true"]
     )
     dataset_path = out / "collect" / "dataset"
-    if not _dataset_complete(dataset_path):
+    ran = not _dataset_complete(dataset_path)
+    if ran:
         collect(collect_config, progress=report("collect"))
-    timings["collect_s"] = time.perf_counter() - start
+    record("collect_s", start, ran)
 
     start = time.perf_counter()
     wm_config = load_config(
@@ -92,8 +100,9 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
     )
     trainer = Trainer(wm_config, progress=report("world_model"))
     trainer.resume_if_possible()
+    ran = trainer.iteration < trainer.schedule.total_iterations
     trainer.fit()
-    timings["world_model_s"] = time.perf_counter() - start
+    record("world_model_s", start, ran)
 
     start = time.perf_counter()
     wm_eval = evaluate_runs(
@@ -105,15 +114,20 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
             seed=wm_config.seed,
         )
     )
-    timings["world_model_eval_s"] = time.perf_counter() - start
+    record("world_model_eval_s", start)
 
     start = time.perf_counter()
     sweep, cell = load_sweep_config(
         config.sweep,
         [*config.sweep_overrides, f"world_model={out / 'world_model'}", f"sweep_dir={out / 'sweep'}"],
     )
+    ran = not all(
+        (Path(sweep.sweep_dir) / "cells" / cell_name(value, seed) / "cell.json").exists()
+        for value in sweep.lambdas
+        for seed in range(sweep.seeds)
+    )
     sweep_result = run_sweep(sweep, cell, progress=report("sweep"))
-    timings["sweep_s"] = time.perf_counter() - start
+    record("sweep_s", start, ran)
 
     configs = {
         "collect": to_dict(collect_config),
@@ -121,13 +135,15 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         "sweep": {**to_dict(sweep), **to_dict(cell)},
         "pipeline": to_dict(config),
     }
-    return write_report(out, configs, dataset_path, wm_eval, sweep_result, timings)
+    window = (wm_config.data.window, wm_config.data.stride)
+    return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings)
 
 
 def write_report(
     out: Path,
     configs: dict[str, dict[str, Any]],
     dataset_path: Path,
+    window: tuple[int, int],
     wm_eval: dict[str, Any],
     sweep_result: dict[str, Any],
     timings: dict[str, float],
@@ -139,7 +155,7 @@ def write_report(
     plots = [*sorted((out / "world_model_eval").glob("*.png")), *sorted((out / "sweep").glob("*.png"))]
     for plot in plots:
         shutil.copy2(plot, folder / plot.name)
-    dataset = TrajectoryDataset.open(dataset_path, verify=False).summary()
+    dataset = TrajectoryDataset.open(dataset_path, verify=False).summary(window=window[0], stride=window[1])
     (run_eval,) = wm_eval["results"].values()
     long = run_eval.get("long") or {}
     behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
@@ -178,7 +194,7 @@ def write_report(
             + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
             "",
         ]
-    lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|"]
+    lines += ["## Time per stage (when it last ran)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {name.removesuffix('_s')} | {seconds:.0f} |" for name, seconds in timings.items()]
     lines += ["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""]
     atomic_write_text(folder / "report.md", "\n".join(lines))
