@@ -184,6 +184,15 @@ def _run_pipeline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_film(args: argparse.Namespace) -> int:
+    from mopo.film import FilmConfig, make_film  # first: it selects the offscreen GL backend before mujoco loads
+
+    summary = make_film(load_config(FilmConfig, args.config, args.overrides))
+    keys = ("png", "video", "json", "start_row", "horizons", "joint_rmse")
+    print(json.dumps({key: summary[key] for key in keys if key in summary}, indent=2))
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
@@ -193,6 +202,7 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "evaluate": ("a policy in MuJoCo and in imagination from the same held-out starts", _run_evaluate),
     "sweep": ("lambda x seed grid of train-policy + evaluate, resumable, with tables and plots", _run_sweep),
     "pipeline": ("collect -> world model -> lambda sweep -> evaluation -> report, resumable", _run_pipeline),
+    "film": ("a world model's open-loop rollout rendered as ANYmal-D poses against the truth (PNG strip)", _run_film),
 }
 
 

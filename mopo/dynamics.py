@@ -11,7 +11,12 @@ A backend speaks raw (de-normalized) task states:
   :class:`~worldmodel.data.Batch` of ``(N, history, D)`` rows, as ``WindowData.rows`` returns them); a world model
   is warmed on the history, the simulator is put into the last state (``Task.set_state``);
 - ``step(actions (N, A)) -> BackendStep``: the raw next states, which envs terminated (by the backend's own rule;
-  the simulator's is ``Task.terminated``), and the per-step uncertainty ``u`` (0 for the simulator).
+  the simulator's is ``Task.terminated`` or its own flag, e.g. ANYmal's base contact), the per-step uncertainty
+  ``u`` (0 for the simulator) and, for tasks with contact flags, the next states' contacts (the simulator's
+  measured ones; the world model's contact head).
+
+The task context (commands, previous action, air time) is not dynamics: the evaluator owns it and draws the same
+commands for both backends, so the two sides differ only in the states and contacts the backends return.
 
 After an env terminated, its later steps are meaningless (the simulator freezes it, the imagination resets it);
 the evaluator masks them.
@@ -42,12 +47,14 @@ class BackendStep:
         next_state: Raw next states. Shape: (N, D) float32.
         terminated: The next state is terminal (backend's rule). Shape: (N,) bool.
         uncertainty: Uncertainty u of the step (0 for the simulator). Shape: (N,) float32.
+        contacts: Contact flags of the next state in {0, 1}, or None for a task without them. Shape: (N, C) float32.
         extras: Backend-specific per-env values, each (N,) (the simulator's native reward, ...).
     """
 
     next_state: Tensor
     terminated: Tensor
     uncertainty: Tensor
+    contacts: Tensor | None = None
     extras: dict[str, Tensor] = field(default_factory=dict)
 
 
@@ -82,7 +89,13 @@ class SimulatorBackend:
 
     Every :meth:`reset` first resets env i with ``seed + i`` (clearing the simulator's time limit and solver warm
     start, so an evaluation does not depend on earlier ones), then puts it into the history's last state. An env
-    that terminated is not stepped again; it keeps its terminal state.
+    that terminated is not stepped again; it keeps its terminal state (and its last contacts).
+
+    Termination is ``task.terminated(next_state)`` or the simulator's own ``terminated`` flag (Ant: the same rule;
+    ANYmal: the base-contact flag, which a state alone does not show). Contacts are the simulator's
+    (``info["contacts"]`` of a step, for tasks with ``contact_dim > 0``). ``extras["native_reward"]`` (the
+    simulator's own reward) is reported only for tasks without a context: a task with one (ANYmal) rewards the
+    simulator's own commands there, not the evaluator's.
 
     Args:
         task: The task (simulator factory, ``set_state``, ``terminated``).
@@ -106,7 +119,9 @@ class SimulatorBackend:
         self.seed = seed
         self.envs = [task.make_env() for _ in range(num_envs)]
         self._state = np.zeros((num_envs, task.state_dim), dtype=np.float64)
+        self._contacts = np.zeros((num_envs, task.contact_dim), dtype=np.float64)
         self._active = np.zeros(num_envs, dtype=bool)
+        self._native_reward = task.initial_context(1, "cpu", torch.Generator().manual_seed(0)) is None
 
     def reset(self, histories: Batch) -> Tensor:
         """Puts env i into the raw last state of history i. ``histories.states``: (N, history, D) normalized."""
@@ -123,21 +138,32 @@ class SimulatorBackend:
         return start.clone()
 
     def step(self, actions: Tensor) -> BackendStep:
-        """Steps the active simulators with ``actions`` (N, A); ``extras["native_reward"]`` is gymnasium's reward."""
+        """Steps the active simulators with ``actions`` (N, A); ``extras["native_reward"]`` is the simulator's reward
+        (tasks without a context only)."""
         applied = actions.detach().cpu().numpy().astype(np.float64)
         native = np.zeros(self.num_envs, dtype=np.float64)
+        flagged = np.zeros(self.num_envs, dtype=bool)
         for i in np.flatnonzero(self._active):
-            obs, reward, _, _, _ = self.envs[i].step(applied[i])
+            obs, reward, env_terminated, _, info = self.envs[i].step(applied[i])
             self._state[i] = self.task.state_from_env(self.envs[i], obs)
-            native[i] = reward
+            native[i], flagged[i] = reward, env_terminated
+            if self.task.contact_dim:
+                self._contacts[i] = info["contacts"]
         next_state = torch.as_tensor(self._state, dtype=torch.float32, device=self.device)
-        terminated = self.task.terminated(next_state)
+        terminated = self.task.terminated(next_state) | torch.as_tensor(flagged, device=self.device)
         self._active &= ~terminated.cpu().numpy()
+        extras = {}
+        if self._native_reward:
+            extras["native_reward"] = torch.as_tensor(native, dtype=torch.float32, device=self.device)
+        contacts = None
+        if self.task.contact_dim:
+            contacts = torch.as_tensor(self._contacts, dtype=torch.float32, device=self.device)
         return BackendStep(
             next_state=next_state,
             terminated=terminated,
             uncertainty=torch.zeros(self.num_envs, device=self.device),
-            extras={"native_reward": torch.as_tensor(native, dtype=torch.float32, device=self.device)},
+            contacts=contacts,
+            extras=extras,
         )
 
     def close(self) -> None:
@@ -148,10 +174,10 @@ class SimulatorBackend:
 class WorldModelBackend:
     """The world model through an :class:`~mopo.imagination.ImaginationEnv` of N envs (same step code as training).
 
-    Reward and penalty of the env are not used (the evaluator computes the task reward itself); its next state
-    (range-clamped, before any reset), termination (task / learned / out-of-range / non-finite, per its config)
-    and uncertainty are. Before every :meth:`reset` the env is reseeded, so the drawn heads (and samples) are the
-    same in every evaluation.
+    Reward and penalty of the env are not used (the evaluator computes the task reward itself, with its own
+    context); its next state (range-clamped, before any reset), termination (task / learned / out-of-range /
+    non-finite, per its config), uncertainty and contact-head flags are. Before every :meth:`reset` the env is
+    reseeded, so the drawn heads (and samples) are the same in every evaluation.
 
     Args:
         config: The imagined environment; ``num_envs`` is replaced by ``num_envs``.
@@ -190,6 +216,7 @@ class WorldModelBackend:
             next_state=extras["next_state"],
             terminated=extras["terminated"],
             uncertainty=extras["uncertainty"],
+            contacts=extras.get("contacts"),
             extras={"raw_reward": extras["raw_reward"]},
         )
 

@@ -16,9 +16,13 @@ world-model backend and once through the simulator (:mod:`mopo.dynamics`), and r
   ``behaviour.*_return_at_horizon`` is that per-step reward times ``horizon``.
 
 Shared by both sides, so a gap is model error and not a mismatch: the start histories (their last state is the
-start state), the policy observation ``task.policy_observation(state)``, the action clipping (non-finite -> 0, then
-the action box, as the imagination does), the reward ``task.reward(state, action, next_state)`` on raw states,
-and the episode bookkeeping (a step counts while the env has not terminated; the terminating step counts).
+start state), the task context (commands, previous action, air time: the evaluator owns one per rollout, started
+from the histories by :func:`~mopo.imagination.context_start` and drawn from a generator seeded ``eval.seed``, so
+both sides see the same commands at every step), the policy observation ``task.policy_observation(state,
+context=...)``, the action clipping (non-finite -> 0, then the action box, as the imagination does), the reward
+``task.reward(state, action, next_state, context=..., contacts=...)`` on raw states with the backend's contacts
+(the simulator's measured flags; the world model's contact head), and the episode bookkeeping (a step counts while
+the env has not terminated; the terminating step counts).
 Termination is each backend's (the simulator: ``task.terminated``; the imagination: its configured rule plus its
 range and finiteness checks). With :class:`~mopo.dynamics.SimulatorBackend` on both sides the gap is exactly
 zero (:meth:`SimEvaluator.oracle`).
@@ -50,7 +54,7 @@ from mopo.dynamics import (
     action_bounds,
     load_imagination_data,
 )
-from mopo.imagination import ImaginationConfig, start_rows
+from mopo.imagination import ImaginationConfig, context_start, start_rows
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
 from worldmodel.data import Batch, Normalizer
@@ -282,6 +286,11 @@ class SimEvaluator:
         horizon, task = self.config.horizon, self.task
         state = backend.reset(self.histories).to(self.device)
         count = state.shape[0]
+        generator = torch.Generator(device=self.device).manual_seed(self.config.seed)
+        context = task.initial_context(count, self.device, generator)
+        actions = self.normalizer.denormalize_actions(self.histories.actions.to(self.device))
+        start = context_start(task, actions, self.histories.contacts)
+        task.reset_context(context, torch.arange(count, device=self.device), generator, **start)
         states = [state]
         rewards = torch.zeros(horizon, count, device=self.device)
         uncertainty = torch.zeros(horizon, count, device=self.device)
@@ -289,7 +298,7 @@ class SimEvaluator:
         native: list[Tensor] = []
         running = torch.ones(count, dtype=torch.bool, device=self.device)
         for t in range(horizon):
-            action = policy(task.policy_observation(state)).to(self.device, torch.float32)
+            action = policy(task.policy_observation(state, context=context)).to(self.device, torch.float32)
             if tuple(action.shape) != (count, task.action_dim):
                 raise ValueError(
                     f"SimEvaluator: the policy returned actions of shape {tuple(action.shape)}, "
@@ -298,7 +307,9 @@ class SimEvaluator:
             action = torch.clamp(torch.nan_to_num(action, nan=0.0), self.action_low, self.action_high)
             step = backend.step(action)
             next_state = step.next_state.to(self.device)
-            rewards[t], _ = task.reward(state, action, next_state)
+            contacts = None if step.contacts is None else step.contacts.to(self.device)
+            rewards[t], _ = task.reward(state, action, next_state, context=context, contacts=contacts)
+            task.advance_context(context, action, contacts, generator)
             uncertainty[t] = step.uncertainty.to(self.device)
             alive[t] = running
             if "native_reward" in step.extras:

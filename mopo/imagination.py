@@ -35,11 +35,23 @@ One step, for all N envs at once:
    ``[min - m w, max + m w]`` of the training states, ``w = max(max - min, std)``, ``m = config.range_margin``)
    terminates (``out_of_range``). The reward and the terminal observation use the state clamped into that range,
    so PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged by the clamp.
-5. reward ``r = task.reward(s, a, s') - lambda * u`` on raw states; ``extras["raw_reward"]`` is the task reward.
+5. contacts (tasks with contact flags, ANYmal): the model's contact head, ``sigmoid(mean over members of the
+   logits) > 0.5`` as {0, 1} floats (N, C) (``extras["contacts"]``).
+   reward ``r = task.reward(s, a, s', context=context, contacts=contacts) - lambda * u`` on raw states, with the
+   task context *before* the step; ``extras["raw_reward"]`` is the task reward. Then the context moves on
+   (``task.advance_context(context, a, contacts)``: previous action, feet air time, command resampling).
 6. termination per ``config.termination``: ``task`` = ``task.terminated(s')``; ``learned`` = the model's
    termination head, ``sigmoid(mean over members of the logit) > 0.5``; ``either`` = their OR. Out-of-range and
    non-finite states always terminate. Time-out: ``episode_length_buf`` reaches ``config.horizon`` without a
    termination (``extras["time_outs"]``, so PPO bootstraps it). Envs that are done are reset at once.
+
+Task context (``Task.initial_context``): per-env quantities that the reward and the observation need but the state
+lacks (ANYmal: the velocity command, the previous action, the feet air time). The env holds one context for its N
+envs on its device, drawn from its own generator (seeded ``seed + CONTEXT_SEED_OFFSET``, a stream apart from the
+head draws). Commands are not in the dataset: each episode draws fresh ones and the context resamples them (ANYmal:
+every 10 s). A reset env's context starts from its history (:func:`context_start`): the previous action is the
+data action of the history's second-to-last row and the feet air time is counted over the history's contact flags.
+Tasks without a context (Ant) get ``context=None`` everywhere.
 
 Host synchronisation: a step has one device-to-host transfer, the indices of the envs that reset (their
 histories are gathered from the dataset on the host); episode statistics reuse those indices.
@@ -48,6 +60,7 @@ histories are gathered from the dataset on the host); episode statistics reuse t
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass
 from typing import Any, Literal, get_args, get_type_hints
@@ -58,6 +71,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 from torch import Tensor
 
+from envs.anymal import CONTACT_NAMES as ANYMAL_CONTACT_NAMES
 from envs.task import Task, make_task
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import ConfigError, from_dict, to_dict
@@ -72,6 +86,11 @@ TerminationKind = Literal["task", "learned", "either"]
 StartSplit = Literal["train", "val"]
 
 LOG_PREFIX = "/imagination/"
+CONTEXT_SEED_OFFSET = 7919
+"""The context's generator is seeded ``seed + CONTEXT_SEED_OFFSET`` so its draws (commands) are a stream apart from
+the head draws seeded ``seed``."""
+ANYMAL_FOOT_IDS = [i for i, name in enumerate(ANYMAL_CONTACT_NAMES) if name.endswith("_FOOT")]
+"""Columns of the foot flags among ANYmal's contacts (``foot_contact_history`` of its ``reset_context``)."""
 
 
 @dataclass
@@ -162,6 +181,36 @@ def start_rows(dataset: TrajectoryDataset, segment_ids: np.ndarray, history: int
     return first + offsets
 
 
+def context_start(task: Task, actions: Tensor, contacts: Tensor | None) -> dict[str, Tensor]:
+    """The start data of ``task.reset_context`` for envs starting from histories, by the keywords it declares.
+
+    Args:
+        task: The task.
+        actions: Raw data actions of the histories. Shape: (M, H, A).
+        contacts: Raw contact flags of the history rows, or None. Shape: (M, H, C).
+
+    Returns:
+        ``previous_action`` (M, A): the action of the second-to-last row (it led to the start state), and
+        ``foot_contact_history`` (M, H, F): the foot flags of every row, where ``reset_context`` takes them;
+        ``{}`` for a task whose context needs no start data (Ant).
+    """
+    declared = inspect.signature(task.reset_context).parameters
+    start: dict[str, Tensor] = {}
+    if "previous_action" in declared:
+        start["previous_action"] = actions[:, -2]
+    if "foot_contact_history" in declared and contacts is not None:
+        start["foot_contact_history"] = contacts[..., ANYMAL_FOOT_IDS]
+    return start
+
+
+def contacts_from_head(prediction: Any) -> Tensor | None:
+    """Contact flags (N, C) in {0, 1} (float32) from the contact logits (E, N, C): ``sigmoid(mean over members) >
+    0.5``; None for a model without a contact head."""
+    if prediction.contact_logits is None:
+        return None
+    return (prediction.contact_logits.mean(dim=0) > 0.0).to(torch.float32)
+
+
 class ImaginationEnv(VecEnv):
     """N imagined rollouts of a world model, with MOPO's uncertainty-penalized reward (module docstring).
 
@@ -175,14 +224,16 @@ class ImaginationEnv(VecEnv):
 
     Attributes:
         state: Raw current state of every env. Shape: (N, D).
+        context: The task context of the N envs (commands, previous action, ...; None for Ant), on the device.
         hidden: GRU hidden state, (layers, N, H) shared or (E, layers, N, H) independent backbone.
         head: Member drawn for each env's episode (``random_head`` / ``sample``). Shape: (N,) int64.
         start_row: Dataset row of the first history row of each env's episode. Shape: (N,) int64.
         episode_length_buf: Steps since each env's reset (rsl-rl may randomize it). Shape: (N,) int64.
 
     Raises:
-        ConfigError: On a task / model mismatch, a learned termination without a termination head, or a split
-            without a span of ``history`` rows.
+        ConfigError: On a task / model mismatch, a learned termination without a termination head, a task with
+            contact flags and a model without a contact head of that width, or a split without a span of
+            ``history`` rows.
     """
 
     def __init__(
@@ -204,6 +255,12 @@ class ImaginationEnv(VecEnv):
             raise ConfigError(
                 f"imagination.termination={config.termination!r} needs a world model with a termination head "
                 f"({world_model.path} has none); use termination=task"
+            )
+        if task.contact_dim > 0 and model.contact_dim != task.contact_dim:
+            raise ConfigError(
+                f"imagination: task {task.name!r} computes its reward from {task.contact_dim} contact flags but the "
+                f"world model {world_model.path} has a contact head of {model.contact_dim}; train it on a dataset "
+                "with contacts (the contact head is built from the dataset metadata)"
             )
         self.config = config
         self.task = task
@@ -235,6 +292,7 @@ class ImaginationEnv(VecEnv):
             )
         self._rng = np.random.default_rng(config.seed)
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
+        self._context_generator = torch.Generator(device=self.device).manual_seed(config.seed + CONTEXT_SEED_OFFSET)
         self._batch_dim = 1 if model.config.backbone == "shared" else 2
         self.cfg = self.describe()
 
@@ -248,6 +306,7 @@ class ImaginationEnv(VecEnv):
         self._episode_raw_return = torch.zeros(n, device=self.device)
         self._episode_penalty = torch.zeros(n, device=self.device)
         self._counts = torch.zeros(len(_TERMINATION_REASONS), dtype=torch.long, device=self.device)
+        self.context = task.initial_context(n, self.device, self._context_generator)
         self.reset()
 
     # ------------------------------------------------------------------------------------------------------
@@ -255,8 +314,9 @@ class ImaginationEnv(VecEnv):
     # ------------------------------------------------------------------------------------------------------
 
     def get_observations(self) -> TensorDict:
-        """``{"policy": task.policy_observation(state)}``, (N, O)."""
-        return TensorDict({"policy": self.task.policy_observation(self.state)}, batch_size=[self.num_envs])
+        """``{"policy": task.policy_observation(state, context=context)}``, (N, O)."""
+        observation = self.task.policy_observation(self.state, context=self.context)
+        return TensorDict({"policy": observation}, batch_size=[self.num_envs])
 
     @torch.no_grad()
     def step(self, actions: Tensor) -> tuple[TensorDict, Tensor, Tensor, dict[str, Any]]:
@@ -273,6 +333,7 @@ class ImaginationEnv(VecEnv):
             - ``raw_reward``, ``penalty``, ``uncertainty`` (N,): task reward, lambda * u, u;
             - ``terminated`` (N,) bool, ``action`` (N, A) the clipped action, ``next_state`` (N, D) the raw
               next state before any reset (clamped into range; the current state where it was non-finite);
+            - ``contacts`` (N, C): the contact head's flags of the next state (only for a model with one);
             - ``log``: batch means ``/imagination/raw_reward``, ``penalty``, ``uncertainty``, ``reward``; the
               terminations of this step by reason (``out_of_range_terminations``, ``nonfinite_terminations``,
               ``task_terminations``, ``learned_terminations``, ``time_outs``; counts); and, over the episodes
@@ -303,8 +364,10 @@ class ImaginationEnv(VecEnv):
         in_range = ((next_state >= self.state_low) & (next_state <= self.state_high)).all(dim=-1)
         next_state = torch.clamp(next_state, self.state_low, self.state_high)
 
-        raw_reward, _ = self.task.reward(state, action, next_state)
+        contacts = contacts_from_head(prediction)
+        raw_reward, _ = self.task.reward(state, action, next_state, context=self.context, contacts=contacts)
         raw_reward = torch.nan_to_num(raw_reward, nan=0.0, posinf=0.0, neginf=0.0)
+        self.task.advance_context(self.context, action, contacts, self._context_generator)
         penalty = config.penalty_lambda * uncertainty
         rewards = raw_reward - penalty
 
@@ -352,6 +415,8 @@ class ImaginationEnv(VecEnv):
             "next_state": next_state,
             "log": log,
         }
+        if contacts is not None:
+            extras["contacts"] = contacts
         return self.get_observations(), rewards, dones.long(), extras
 
     # ------------------------------------------------------------------------------------------------------
@@ -389,9 +454,11 @@ class ImaginationEnv(VecEnv):
             self._reset_envs(env_ids, histories)
 
     def reseed(self, seed: int) -> None:
-        """Reseeds the span draws and the head draws / samples (e.g. before a reset, for reproducible episodes)."""
+        """Reseeds the span draws, the head draws / samples and the context's draws (e.g. before a reset, for
+        reproducible episodes)."""
         self._rng = np.random.default_rng(seed)
         self._generator.manual_seed(seed)
+        self._context_generator.manual_seed(seed + CONTEXT_SEED_OFFSET)
 
     def sample_histories(self, count: int) -> Batch:
         """``count`` spans of ``history`` rows drawn uniformly from the start rows (normalized, on the device)."""
@@ -399,7 +466,8 @@ class ImaginationEnv(VecEnv):
         return self.windows.rows(starts, self.config.history)
 
     def _reset_envs(self, env_ids: Tensor, histories: Batch | None) -> None:
-        """Warms the GRU on the K histories and scatters hidden, state, head and counters into env_ids (K,)."""
+        """Warms the GRU on the K histories and scatters hidden, state, head and counters into env_ids (K,); resets
+        their context from the histories (:func:`context_start`)."""
         if histories is None:
             histories = self.sample_histories(env_ids.numel())
         states = histories.states.to(self.device)
@@ -414,6 +482,9 @@ class ImaginationEnv(VecEnv):
         self._episode_steps = self._episode_steps.index_fill(0, env_ids, 0)
         self._episode_raw_return = self._episode_raw_return.index_fill(0, env_ids, 0.0)
         self._episode_penalty = self._episode_penalty.index_fill(0, env_ids, 0.0)
+        contacts = None if histories.contacts is None else histories.contacts.to(self.device)
+        start = context_start(self.task, self.normalizer.denormalize_actions(actions), contacts)
+        self.task.reset_context(self.context, env_ids, self._context_generator, **start)
 
     # ------------------------------------------------------------------------------------------------------
     # helpers

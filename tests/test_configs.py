@@ -16,6 +16,7 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 def load_any(path: Path) -> object:
     """Loads a config file with the loader of its command (chosen by the file name)."""
     from envs.collect import CollectConfig
+    from mopo.film import FilmConfig
     from mopo.pipeline import PipelineConfig
     from mopo.sweep import load_sweep_config
     from mopo.train import load_mopo_config
@@ -27,6 +28,7 @@ def load_any(path: Path) -> object:
         "mopo": load_mopo_config,
         "sweep": load_sweep_config,
         "quick": lambda p: load_config(PipelineConfig, p),
+        "film": lambda p: load_config(FilmConfig, p),
     }
     for prefix, loader in loaders.items():
         if path.name.startswith(prefix):

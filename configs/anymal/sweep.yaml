@@ -1,0 +1,6 @@
+# lambda sweep at paper scale: 5 penalties x 3 seeds of mopo.yaml (`mopo sweep --config configs/anymal/sweep.yaml`).
+base: mopo.yaml
+lambdas: [0.0, 0.5, 1.0, 2.0, 5.0]
+seeds: 3
+final_eval_starts: 256
+sweep_dir: runs/sweep/anymal

@@ -1,0 +1,207 @@
+"""ANYmal-D in imagination: the task context (commands, previous action, air time) and the contact head.
+
+A tiny real ANYmal-D dataset (rsl-rl PPO in the MuJoCo task, contacts and termination logged) and a tiny
+random-weight world model with a contact and a termination head; the expectations are recomputed by hand from
+the model's own step and the task's own reward.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from envs import make_task
+from envs.anymal import CONTACT_NAMES, AnymalContext
+from envs.collect import CollectConfig, collect
+from envs.task import Task
+from mopo.dynamics import ImaginationData, load_imagination_data
+from mopo.evaluate import SimEvalConfig, SimEvaluator
+from mopo.imagination import ImaginationConfig, ImaginationEnv, start_rows
+from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
+from worldmodel.config import ConfigError, to_dict
+from worldmodel.data import DataConfig, Normalizer, WindowData, split_segments
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.io import atomic_torch_save
+from worldmodel.model import ModelConfig, WorldModel
+
+HISTORY = 16
+FEET = [i for i, name in enumerate(CONTACT_NAMES) if name.endswith("_FOOT")]
+COMMAND = slice(9, 12)
+"""Columns of the command in ANYmal's policy observation (the observation table of ``AnymalTask``)."""
+
+
+@pytest.fixture(scope="session")
+def anymal_task() -> Task:
+    return make_task("anymal")
+
+
+@pytest.fixture(scope="session")
+def anymal_dataset(tmp_path_factory: pytest.TempPathFactory) -> TrajectoryDataset:
+    """8 envs x 2 PPO iterations x 64 steps of ANYmal-D, in segments of at most 48 rows."""
+    out = tmp_path_factory.mktemp("anymal_collect")
+    config = CollectConfig(
+        task="anymal", num_envs=8, iterations=2, num_steps_per_env=64, max_segment_length=48, tensorboard=False, seed=1
+    )
+    config.actor.init_std = 0.5
+    summary = collect(config, out)
+    return TrajectoryDataset.open(Path(summary["dataset"]))
+
+
+@pytest.fixture(scope="session")
+def anymal_windows(anymal_dataset: TrajectoryDataset) -> WindowData:
+    train_ids, _ = split_segments(anymal_dataset.num_segments, 0.1, 0)
+    normalizer = Normalizer.fit(anymal_dataset, train_ids, "passthrough")
+    return WindowData(anymal_dataset, train_ids, normalizer, HISTORY, HISTORY, HISTORY, "cpu")
+
+
+@pytest.fixture(scope="session")
+def anymal_world_model(anymal_dataset: TrajectoryDataset, anymal_windows: WindowData) -> LoadedWorldModel:
+    """A tiny random-weight ensemble (1 x 32 GRU, 3 heads) with the 8-flag contact and the termination head."""
+    torch.manual_seed(0)
+    config = ModelConfig(hidden_size=32, num_layers=1, num_heads=3, head_hidden=[32])
+    meta = anymal_dataset.meta
+    model = WorldModel(config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination).eval()
+    data = DataConfig(
+        path=str(anymal_dataset.path), history=HISTORY, forecast=HISTORY, stride=HISTORY, constant_dims="passthrough"
+    )
+    return LoadedWorldModel(model, anymal_windows.normalizer, meta, {"data": to_dict(data)}, Path("random-weights"))
+
+
+@pytest.fixture(scope="session")
+def anymal_checkpoint(anymal_world_model: LoadedWorldModel, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny model as a checkpoint file (what ``mopo train-wm`` writes, without the optimizer)."""
+    loaded = anymal_world_model
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "config": loaded.config,
+        "model_config": to_dict(loaded.model.config),
+        "model": loaded.model.state_dict(),
+        "normalizer": loaded.normalizer.state_dict(),
+        "dataset_meta": dataclasses.asdict(loaded.meta),
+    }
+    return atomic_torch_save(tmp_path_factory.mktemp("anymal_wm") / "checkpoint.pt", state)
+
+
+def make_env(world_model: LoadedWorldModel, task: Task, windows: WindowData, **changes: object) -> ImaginationEnv:
+    fields: dict[str, object] = dict(num_envs=6, horizon=20, history=HISTORY, device="cpu", termination="either")
+    fields.update(changes)
+    return ImaginationEnv(ImaginationConfig(**fields), world_model, task, windows)  # type: ignore[arg-type]
+
+
+def test_step_uses_the_contact_head_and_the_context_before_the_step(
+    anymal_world_model, anymal_task, anymal_windows
+) -> None:
+    env = make_env(anymal_world_model, anymal_task, anymal_windows)
+    assert isinstance(env.context, AnymalContext)
+    observation = env.get_observations()["policy"]
+    torch.testing.assert_close(observation, anymal_task.policy_observation(env.state, context=env.context))
+    torch.testing.assert_close(observation[:, COMMAND], env.context.command)
+    assert env.context.command.abs().sum() > 0  # drawn, not the zero default
+
+    before = copy.deepcopy(env.context)
+    state, hidden = env.state.clone(), env.hidden.clone()
+    actions = torch.randn(env.num_envs, env.num_actions, generator=torch.Generator().manual_seed(2))
+    _, _, dones, extras = env.step(actions)
+
+    normalizer = anymal_world_model.normalizer
+    prediction, _ = anymal_world_model.model.step(
+        hidden, normalizer.normalize_states(state), normalizer.normalize_actions(extras["action"])
+    )
+    expected_contacts = (torch.sigmoid(prediction.contact_logits.mean(dim=0)) > 0.5).float()
+    torch.testing.assert_close(extras["contacts"], expected_contacts)
+    expected_reward, _ = anymal_task.reward(
+        state, extras["action"], extras["next_state"], context=before, contacts=expected_contacts
+    )
+    torch.testing.assert_close(extras["raw_reward"], expected_reward)
+
+    alive = ~dones.bool()  # envs that did not reset keep the advanced context
+    torch.testing.assert_close(env.context.previous_action[alive], extras["action"][alive])
+    feet_down = expected_contacts[:, FEET] > 0.5
+    expected_air = torch.where(feet_down, torch.zeros_like(before.air_time), before.air_time + anymal_task.dt)
+    torch.testing.assert_close(env.context.air_time[alive], expected_air[alive])
+    torch.testing.assert_close(env.context.command[alive], before.command[alive])
+
+
+def test_reset_restarts_the_context_of_those_envs_only(anymal_world_model, anymal_task, anymal_windows) -> None:
+    env = make_env(anymal_world_model, anymal_task, anymal_windows)
+    env.step(torch.zeros(env.num_envs, env.num_actions))
+    before = copy.deepcopy(env.context)
+    rows = start_rows(anymal_windows.dataset, anymal_windows.segment_ids, HISTORY)[:2]
+    histories = anymal_windows.rows(rows, HISTORY)
+    ids = torch.tensor([1, 4])
+    env.reset(ids, histories)
+
+    others = torch.tensor([0, 2, 3, 5])
+    for name in ("command", "command_time_left", "previous_action", "air_time"):
+        torch.testing.assert_close(getattr(env.context, name)[others], getattr(before, name)[others])
+    assert not torch.equal(env.context.command[ids], before.command[ids])  # fresh draws
+    torch.testing.assert_close(env.context.command_time_left[ids], torch.full((2,), 10.0))
+    data_actions = anymal_world_model.normalizer.denormalize_actions(histories.actions[:, -2])
+    torch.testing.assert_close(env.context.previous_action[ids], data_actions)
+    feet = histories.contacts[..., FEET].numpy()  # (2, H, 4)
+    expected = np.zeros((2, 4))
+    for env_index in range(2):
+        for foot in range(4):
+            rows_in_air = 0
+            while rows_in_air < HISTORY and feet[env_index, HISTORY - 1 - rows_in_air, foot] <= 0.5:
+                rows_in_air += 1
+            expected[env_index, foot] = rows_in_air * anymal_task.dt
+    np.testing.assert_allclose(env.context.air_time[ids].numpy(), expected, atol=1e-6)
+
+
+def test_a_model_without_contact_head_is_refused(anymal_world_model, anymal_task, anymal_windows) -> None:
+    blind = copy.deepcopy(anymal_world_model)
+    meta = anymal_world_model.meta
+    blind.model = WorldModel(blind.model.config, meta.state_dim, meta.action_dim, 0, True)
+    with pytest.raises(ConfigError, match="contact head"):
+        make_env(blind, anymal_task, anymal_windows)
+
+
+@pytest.fixture(scope="module")
+def anymal_data(anymal_world_model) -> ImaginationData:
+    return load_imagination_data(anymal_world_model, "cpu")
+
+
+class RecordingPolicy(torch.nn.Module):
+    """tanh of a fixed random linear map; remembers every observation it saw."""
+
+    def __init__(self, observation_dim: int, action_dim: int) -> None:
+        super().__init__()
+        generator = torch.Generator().manual_seed(3)
+        self.weight = torch.nn.Parameter(0.1 * torch.randn(observation_dim, action_dim, generator=generator))
+        self.seen: list[torch.Tensor] = []
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.seen.append(obs.clone())
+        return torch.tanh(obs @ self.weight)
+
+
+def test_oracle_gap_is_zero_for_anymal(anymal_world_model, anymal_data, anymal_task) -> None:
+    config = SimEvalConfig(num_starts=4, horizon=12, seed=1)
+    imagination = ImaginationConfig(history=HISTORY, device="cpu", termination="either")
+    oracle = SimEvaluator.oracle(config, imagination, anymal_world_model, anymal_data, anymal_task)
+    result = oracle.evaluate(RecordingPolicy(anymal_task.observation_dim, anymal_task.action_dim))
+    oracle.close()
+    assert result.gap["return"] == pytest.approx(0.0, abs=1e-5 * max(abs(result.simulated["return_mean"]), 1.0))
+    assert result.state_rmse["mean"] == pytest.approx(0.0, abs=1e-6)
+    assert "native_return_mean" not in result.simulated  # the simulator's own commands are not the evaluator's
+
+
+def test_both_sides_see_the_same_commands(anymal_world_model, anymal_data, anymal_task) -> None:
+    config = SimEvalConfig(num_starts=4, horizon=12, seed=1)
+    imagination = ImaginationConfig(history=HISTORY, device="cpu", termination="either")
+    evaluator = SimEvaluator.from_world_model(config, imagination, anymal_world_model, anymal_data, anymal_task)
+    policy = RecordingPolicy(anymal_task.observation_dim, anymal_task.action_dim)
+    imagined = evaluator.rollout(evaluator.imagination, policy)
+    imagined_obs, policy.seen = policy.seen, []
+    simulated = evaluator.rollout(evaluator.simulator, policy)
+    evaluator.close()
+    for seen_imagined, seen_simulated in zip(imagined_obs, policy.seen, strict=True):
+        torch.testing.assert_close(seen_imagined[:, COMMAND], seen_simulated[:, COMMAND])
+    assert imagined_obs[0][:, COMMAND].abs().sum() > 0
+    assert torch.isfinite(imagined.rewards).all() and torch.isfinite(simulated.rewards).all()
