@@ -43,6 +43,8 @@ class ModelFlops:
 
     gru_step: int
     heads: int
+    forecast_streams: int = 1
+    """GRU passes per autoregressive step: E with ``per_head`` feedback on a shared backbone, else 1."""
 
     @classmethod
     def of(cls, model: WorldModel) -> ModelFlops:
@@ -56,15 +58,16 @@ class ModelFlops:
             heads = model.num_members * sum(layers)
         else:
             heads = layers[0] + model.num_members * sum(layers[1:])
-        return cls(gru, heads)
+        streams = model.num_members if c.backbone == "shared" and c.feedback == "per_head" else 1
+        return cls(gru, heads, streams)
 
     def encode(self, steps: int) -> int:
         """``encode`` of a ``steps``-long history (GRU over all steps, heads once)."""
         return steps * self.gru_step + self.heads
 
     def step(self) -> int:
-        """One autoregressive ``step``."""
-        return self.gru_step + self.heads
+        """One autoregressive ``step`` fed back from a prediction (all streams)."""
+        return self.forecast_streams * self.gru_step + self.heads
 
     def window_forward(self, history: int, horizon: int) -> int:
         """A training window: ``encode(history)`` gives forecast step 1, then ``horizon - 1`` steps."""

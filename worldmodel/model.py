@@ -36,7 +36,7 @@ from worldmodel.io import atomic_torch_save
 Kind = Literal["ensemble", "mc_dropout"]
 Backbone = Literal["shared", "independent"]
 Activation = Literal["elu", "relu", "silu"]
-Feedback = Literal["mean", "random_head"]
+Feedback = Literal["mean", "random_head", "per_head"]
 StateLoss = Literal["nll", "beta_nll", "mse"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -76,8 +76,11 @@ class ModelConfig:
     as in PETS/MBPO, so gradients never vanish at a bound. The result is below ``max`` and above
     ``min - exp(-(max - min))`` (the lower bound is exact up to 6e-6 with the defaults)."""
     feedback: Feedback = "mean"
-    """State fed back autoregressively: ``mean`` of the member means, or the mean of one ``random_head`` per
-    batch element. Ignored for ``backbone="independent"``, where every member feeds back its own mean."""
+    """State fed back autoregressively: ``mean`` of the member means, the mean of one ``random_head`` per batch
+    element, or ``per_head``: every head feeds back its own mean through the shared GRU (E streams after the
+    shared history, the GRU runs on E x B inputs per forecast step, as RWM-U's rollout does), so the members'
+    trajectories separate and their disagreement compounds with the horizon. Ignored for
+    ``backbone="independent"``, where every member feeds back its own mean anyway."""
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -99,6 +102,10 @@ class ModelConfig:
             (
                 not (self.kind == "mc_dropout" and self.backbone == "independent"),
                 "kind=mc_dropout needs backbone=shared (the dropout passes share one GRU)",
+            ),
+            (
+                not (self.kind == "mc_dropout" and self.feedback == "per_head"),
+                "feedback=per_head needs kind=ensemble (dropout passes are not persistent members)",
             ),
         ]
         for ok, message in checks:
@@ -336,25 +343,37 @@ class WorldModel(nn.Module):
         """One autoregressive step.
 
         Args:
-            hidden: (layers, B, H) shared, or (E, layers, B, H) independent.
-            state: Normalized current state (B, D); for an independent backbone also per member (E, B, D).
+            hidden: (layers, B, H) shared ((layers, E x B, H) once ``per_head`` streams split), or
+                (E, layers, B, H) independent.
+            state: Normalized current state (B, D); with an independent backbone or ``per_head`` feedback also per
+                member (E, B, D).
             action: Normalized action (B, A).
 
         Returns:
             The prediction of the next state and the new hidden state (same shape as ``hidden``).
         """
         per_member = state.dim() == 3
+        streams = self.config.backbone == "independent" or self.config.feedback == "per_head"
         if (
             state.shape[-1] != self.state_dim
             or action.shape != (state.shape[-2], self.action_dim)
-            or (per_member and (self.config.backbone == "shared" or state.shape[0] != self.num_members))
+            or (per_member and (not streams or state.shape[0] != self.num_members))
         ):
             raise ValueError(
                 f"step: expected state (B, {self.state_dim}) (or (E={self.num_members}, B, {self.state_dim}) with an "
-                f"independent backbone) and action (B, {self.action_dim}); got {tuple(state.shape)} and "
-                f"{tuple(action.shape)} with backbone={self.config.backbone}"
+                f"independent backbone or per_head feedback) and action (B, {self.action_dim}); got "
+                f"{tuple(state.shape)} and {tuple(action.shape)} with backbone={self.config.backbone}"
             )
-        if self.config.backbone == "shared":
+        if self.config.backbone == "shared" and per_member:
+            # per_head: E streams through the shared GRU, batched as E x B; the hidden state of the shared
+            # history (layers, B, H) is copied to every stream on the first forecast step.
+            members, batch = state.shape[:2]
+            if hidden.shape[1] == batch:
+                hidden = hidden.unsqueeze(1).expand(-1, members, -1, -1).reshape(hidden.shape[0], -1, hidden.shape[-1])
+            x = torch.cat([state, action.expand(members, *action.shape)], dim=-1).reshape(members * batch, 1, -1)
+            outputs, hidden = self.gru(x, hidden)
+            features = outputs[:, 0].reshape(members, batch, -1)
+        elif self.config.backbone == "shared":
             outputs, hidden = self.gru(torch.cat([state, action], dim=-1).unsqueeze(1), hidden)
             features = outputs[:, 0]
         else:
@@ -369,9 +388,9 @@ class WorldModel(nn.Module):
 
         Returns:
             (B, D) for a shared backbone: the mean over members, or one random member per batch element (global
-            torch RNG). (E, B, D) for independent backbones: each member's own mean.
+            torch RNG). (E, B, D) for independent backbones and ``per_head`` feedback: each member's own mean.
         """
-        if self.config.backbone == "independent":
+        if self.config.backbone == "independent" or self.config.feedback == "per_head":
             return prediction.mean
         if self.config.feedback == "mean":
             return prediction.mean.mean(dim=0)

@@ -26,6 +26,7 @@ VARIANTS = {
     "ensemble": ModelConfig(hidden_size=16, num_layers=2, num_heads=3, head_hidden=[12, 12]),
     "independent": ModelConfig(backbone="independent", hidden_size=16, num_layers=2, num_heads=3, head_hidden=[12, 12]),
     "mc_dropout": ModelConfig(kind="mc_dropout", hidden_size=16, num_heads=3, head_hidden=[12, 12], dropout_passes=4),
+    "per_head": ModelConfig(feedback="per_head", hidden_size=16, num_layers=2, num_heads=3, head_hidden=[12, 12]),
 }
 
 
@@ -57,9 +58,24 @@ def test_shapes_and_dtypes(name: str, aux: bool) -> None:
     expected_hidden = (2, B, 16) if name != "independent" else (3, 2, B, 16)
     assert hidden.shape == model.initial_hidden(B).shape == expected_hidden
     feedback = model.feedback_state(prediction)
-    assert feedback.shape == ((3, B, D) if name == "independent" else (B, D))
+    per_member = name in ("independent", "per_head")
+    assert feedback.shape == ((3, B, D) if per_member else (B, D))
     prediction, new_hidden = model.step(hidden, feedback, actions[:, 0])
-    assert prediction.mean.shape == (members, B, D) and new_hidden.shape == hidden.shape
+    assert prediction.mean.shape == (members, B, D)
+    # per_head splits the shared history's hidden state into one stream per head: (layers, E x B, H).
+    assert new_hidden.shape == ((2, 3 * B, 16) if name == "per_head" else hidden.shape)
+
+
+def test_per_head_streams_equal_separate_rollouts_of_each_head() -> None:
+    """per_head feedback = running the shared GRU once per head on that head's own predictions."""
+    model = _model("per_head")
+    states, actions = _history()
+    prediction, hidden = model.encode(states, actions)
+    streams, _ = model.step(hidden, model.feedback_state(prediction), actions[:, 0])
+    for head in range(3):
+        outputs, _ = model.gru(torch.cat([prediction.mean[head], actions[:, 0]], dim=-1).unsqueeze(1), hidden)
+        reference = model._predict(outputs[:, 0], prediction.mean[head])
+        torch.testing.assert_close(streams.mean[head], reference.mean[head])
 
 
 def test_heads_equal_per_head_reference_loop() -> None:
