@@ -2,6 +2,7 @@
 base: wm_base.yaml
 model:
   kind: mc_dropout
+  feedback: mean   # dropout passes are not persistent members, so they share the fed-back mean
   dropout: 0.8
   dropout_passes: 10
 schedule:

@@ -13,6 +13,11 @@ model:
   num_layers: 2
   num_heads: 5
   head_hidden: [256, 256]
+  # Each head rolls out its own predictions through the shared GRU (as RWM-U does), so the members separate
+  # and their disagreement grows with the horizon, which is what anchor@k truncation relies on. With the
+  # ensemble mean fed back instead, the quick Ant warm-up measured disagreement FALLING with the step
+  # (0.034 at step 1, 0.008 at step 32) and adaptive runs never truncated; per_head: 0.014 -> 0.025.
+  feedback: per_head
 schedule:
   iterations: 150
   warmup_single_iterations: 50
