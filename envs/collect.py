@@ -4,7 +4,7 @@ The paper's datasets (Sec. "Dataset") are the full training history of a PPO age
 random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on the task's vectorized simulator
 (``task.make_vec_env``: :class:`~envs.vec_env.GymVecEnv` for Ant, :class:`~envs.batched_sim.BatchedVecEnv` for
 ANYmal) wrapped by :class:`RecordingVecEnv`, whose ``step`` hands each :class:`~envs.vec_env.Transition` to a
-:class:`SegmentRecorder`. Segments follow CONTRACTS.md ("Data conventions"): L rows, the last action
+:class:`SegmentRecorder`. Segments follow the dataset's conventions (worldmodel/dataset.py): L rows, the last action
 zero-padded, ``terminated`` set on the last row of a segment that ended by termination, and for tasks with
 contacts one row of contact flags per state. A segment ends at
 termination, at the time-out, or when it reaches ``max_segment_length`` rows; a cut segment's last state
@@ -26,7 +26,7 @@ import math
 import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -368,10 +368,14 @@ def collect(
         raise FileExistsError(
             f"{out} already holds a collection ({present}); pass overwrite=true or choose another out_dir"
         )
-    for name in present:
-        if name != "dataset":  # the dataset writer replaces its folder only on a clean close
-            shutil.rmtree(out / name) if (out / name).is_dir() else (out / name).unlink()
+    if (out / "ppo").exists():
+        shutil.rmtree(out / "ppo")  # the old run's TensorBoard and console logs
     out.mkdir(parents=True, exist_ok=True)
+    # The dataset writer swaps its folder in only on a clean close; the behaviour log that describes it is
+    # written aside and swapped in at the same point, so an interrupted overwrite leaves the old pair intact.
+    behaviour_path = out / ("behaviour.jsonl.partial" if "dataset" in present else "behaviour.jsonl")
+    if behaviour_path.name.endswith(".partial") and behaviour_path.exists():
+        behaviour_path.unlink()
 
     seed_everything(config.seed)
     if config.torch_threads > 0:
@@ -392,7 +396,7 @@ def collect(
     state: dict[str, Any] = {"iteration": 0, "last_return": math.nan}
     with (
         DatasetWriter(out / "dataset", meta, overwrite=config.overwrite, flush_every=0) as writer,
-        contextlib.closing(JsonlWriter(out / "behaviour.jsonl")) as behaviour,
+        contextlib.closing(JsonlWriter(behaviour_path)) as behaviour,
     ):
         recorder = SegmentRecorder(writer, task, config.num_envs, config.max_segment_length)
         sim = task.make_vec_env(config.num_envs, seed=config.seed, device=device, num_threads=config.sim_threads)
@@ -445,7 +449,7 @@ def collect(
                 )
 
         env = RecordingVecEnv(sim, record, config.num_steps_per_env, on_rollout_end)
-        console = _rsl_rl_console(log_dir)
+        console = rsl_rl_console(log_dir / "rsl_rl.log" if log_dir else None)
         with console:
             runner = OnPolicyRunner(
                 env, runner_config(config), log_dir=str(log_dir) if log_dir else None, device=str(device)
@@ -455,6 +459,8 @@ def collect(
         checkpoint = out / "ppo_final.pt"
         runner.save(str(checkpoint), infos={"collect_config": to_dict(config)})
         sim.close()
+    if behaviour_path != out / "behaviour.jsonl":
+        os.replace(behaviour_path, out / "behaviour.jsonl")
     wall = time.perf_counter() - start
     return {
         "out_dir": str(out),
@@ -469,13 +475,13 @@ def collect(
     }
 
 
-def _rsl_rl_console(log_dir: Path | None) -> contextlib.AbstractContextManager:
-    """rsl-rl prints its models and per-iteration tables; send them to ``log_dir/rsl_rl.log`` (or nowhere)."""
-    stack = contextlib.ExitStack()
-    if log_dir is None:
-        target = stack.enter_context(open(os.devnull, "w"))  # noqa: SIM115  # closed by the stack
-    else:
-        log_dir.mkdir(parents=True, exist_ok=True)
-        target = stack.enter_context((log_dir / "rsl_rl.log").open("w"))
-    stack.enter_context(contextlib.redirect_stdout(target))
-    return stack
+@contextlib.contextmanager
+def rsl_rl_console(log_file: Path | None) -> Iterator[None]:
+    """rsl-rl prints its models and per-iteration tables: append them to ``log_file`` (or send them nowhere)."""
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+    with (
+        open(log_file if log_file is not None else os.devnull, "a") as target,
+        contextlib.redirect_stdout(target),
+    ):
+        yield

@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return COMMANDS[args.command][1](args)
-    except (ConfigError, ValueError, FileNotFoundError) as error:
+    except (ConfigError, ValueError, FileNotFoundError, FileExistsError) as error:
         print(f"mopo {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

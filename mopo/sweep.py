@@ -41,8 +41,8 @@ class SweepConfig:
     def __post_init__(self) -> None:
         if not self.lambdas or any(not value >= 0 for value in self.lambdas):
             raise ConfigError(f"sweep: lambdas must be a non-empty list of numbers >= 0, got {self.lambdas}")
-        if len(set(self.lambdas)) != len(self.lambdas):
-            raise ConfigError(f"sweep: lambdas {self.lambdas} repeat a value")
+        if len({cell_name(value, 0) for value in self.lambdas}) != len(self.lambdas):
+            raise ConfigError(f"sweep: lambdas {self.lambdas} repeat a value (cells are named by λ to 6 digits)")
         if self.seeds < 1 or self.final_eval_starts < 1:
             raise ConfigError("sweep: seeds and final_eval_starts must be >= 1")
 

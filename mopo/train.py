@@ -27,12 +27,10 @@ reproducible but not bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +41,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.collect import ActorConfig, CriticConfig, PPOConfig, runner_config
+from envs.collect import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
 from envs.task import make_task
 from envs.vec_env import VecEnvWrapper
 from mopo.dynamics import load_imagination_data
@@ -206,18 +204,6 @@ class RolloutStatsVecEnv(VecEnvWrapper):
         return metrics
 
 
-@contextlib.contextmanager
-def _rsl_rl_console(log_file: Path | None) -> Iterator[None]:
-    """rsl-rl prints its models and per-iteration tables: send them to ``log_file`` (or nowhere)."""
-    if log_file is not None:
-        log_file.parent.mkdir(parents=True, exist_ok=True)
-    with (
-        open(log_file if log_file is not None else os.devnull, "a") as target,
-        contextlib.redirect_stdout(target),
-    ):
-        yield
-
-
 def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path) -> dict[str, Any]:
     """What every artifact of the run records: λ, the uncertainty kind, the world model, config and provenance."""
     return {
@@ -321,7 +307,7 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     train_cfg = runner_config(config)  # type: ignore[arg-type]  # MopoConfig has the fields runner_config reads
     train_cfg["algorithm"]["class_name"] = f"{__name__}:LoggedPPO"
     rsl_dir = run_dir / "rsl_rl"
-    with _rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
+    with rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
         runner = OnPolicyRunner(
             stats_env, train_cfg, log_dir=str(rsl_dir) if config.tensorboard else None, device=str(device)
         )
@@ -381,7 +367,7 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
         first_chunk = True
         while completed < config.iterations:
             chunk = min(config.sim_eval_interval, config.iterations - completed)
-            with _rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
+            with rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
                 runner.learn(chunk, init_at_random_ep_len=config.init_at_random_ep_len and first_chunk)
             first_chunk = False
             completed += chunk

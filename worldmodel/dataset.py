@@ -1,6 +1,6 @@
 """Trajectory dataset on disk: segments of (state, action[, termination, contacts]), appendable and memory-mapped.
 
-A dataset is one folder (paper, Sec. "Dataset"; conventions in CONTRACTS.md, "Data conventions")::
+A dataset is one folder (paper, Sec. "Dataset")::
 
     meta.json             task, dims, state layout, aux fields, provenance (config, versions, seed); atomic
     index.json            {"format_version", "num_segments": S, "num_rows": N, "closed"}; atomic, source of truth

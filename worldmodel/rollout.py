@@ -1,6 +1,6 @@
 """The autoregressive rollout over one batch of windows, shared by training, validation and evaluation.
 
-A window holds ``history + forecast`` rows (CONTRACTS: data conventions). The history
+A window holds ``history + forecast`` rows of one segment (worldmodel/data.py). The history
 ``(s_t, a_t), t < history`` is teacher-forced through the GRU in one call (:meth:`WorldModel.encode`),
 which predicts ``s_history``; forecast step ``i = 1, 2, ...`` predicts ``s_{history + i - 1}`` from the
 model's own previous prediction (:meth:`WorldModel.feedback_state`) and the data action. After each step a
@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from worldmodel.horizon import HorizonSchedule
 from worldmodel.model import Prediction, WorldModel
 from worldmodel.uncertainty import batch_uncertainty, epistemic
 
@@ -42,7 +43,7 @@ def autoregressive_rollout(
     actions: torch.Tensor,
     history: int,
     max_steps: int,
-    should_stop: Callable[[int, float | None], bool] | None = None,
+    schedule: HorizonSchedule | None = None,
     on_step: StepCallback | None = None,
     record_uncertainty: bool = False,
 ) -> RolloutStats:
@@ -54,31 +55,37 @@ def autoregressive_rollout(
         actions: Normalized actions, shape (B, W, A).
         history: Teacher-forced history length.
         max_steps: Forecast steps at most.
-        should_stop: ``should_stop(i, u_i)`` after step ``i``; ``u_i`` is the batch-mean epistemic
-            uncertainty of step ``i`` when ``record_uncertainty`` is set, else ``None``.
+        schedule: Decides after each step whether to go on (``None``: all ``max_steps``). It gets the batch-mean
+            epistemic uncertainty only at the steps it asks for (:meth:`HorizonSchedule.wants_uncertainty`):
+            those are the only host syncs of a rollout on a GPU.
         on_step: Receives ``(i, prediction, target_row)`` after each executed step.
-        record_uncertainty: Compute the batch-mean epistemic uncertainty at each step (one host sync
-            per step on a GPU; fixed schedules leave it off).
+        record_uncertainty: Also return the batch-mean epistemic uncertainty of every executed step (kept on
+            the device and read once at the end).
 
     Returns:
-        The executed length and, where computed, the uncertainty per step.
+        The executed length and, where recorded, the uncertainty per step.
     """
     window = states.shape[1]
     if window < history + max_steps:
         raise ValueError(f"windows of {window} rows are too short for {history} history + {max_steps} forecast steps")
     stats = RolloutStats()
+    recorded: list[torch.Tensor] = []
     prediction, hidden = model.encode(states[:, :history], actions[:, :history])
     for step in range(1, max_steps + 1):
         target_row = history + step - 1
         if on_step is not None:
             on_step(step, prediction, target_row)
         stats.executed_steps = step
-        uncertainty = None
+        wanted = schedule is not None and schedule.wants_uncertainty(step)
+        uncertainty = batch_uncertainty(epistemic(prediction)).detach() if wanted or record_uncertainty else None
         if record_uncertainty:
-            uncertainty = float(batch_uncertainty(epistemic(prediction)).detach())
-            stats.batch_uncertainty.append(uncertainty)
-        if step == max_steps or (should_stop is not None and should_stop(step, uncertainty)):
+            recorded.append(uncertainty)
+        if step == max_steps or (
+            schedule is not None and schedule.should_stop(step, float(uncertainty) if wanted else None)
+        ):
             break
         next_input = model.feedback_state(prediction)
         prediction, hidden = model.step(hidden, next_input, actions[:, target_row])
+    if recorded:
+        stats.batch_uncertainty = torch.stack(recorded).tolist()
     return stats

@@ -36,7 +36,7 @@ from worldmodel.config import ConfigError, changed_keys, to_dict
 from worldmodel.data import DataConfig, WindowData, load_splits
 from worldmodel.evaluate import chunked, rollout_errors, subset
 from worldmodel.flops import training_flops
-from worldmodel.horizon import ScheduleConfig, TrainingSchedule
+from worldmodel.horizon import HorizonSchedule, ScheduleConfig, TrainingSchedule
 from worldmodel.io import (
     atomic_torch_save,
     atomic_write_json,
@@ -190,7 +190,7 @@ class Trainer:
     # one iteration
 
     def _minibatch_loss(
-        self, windows: WindowData, ids: np.ndarray, max_steps: int, should_stop, bootstrap: bool, record: bool
+        self, windows: WindowData, ids: np.ndarray, schedule: HorizonSchedule, bootstrap: bool, record: bool
     ) -> tuple[dict[str, torch.Tensor], int, list[float]]:
         batch = windows.batch(ids)
         weights = None
@@ -207,6 +207,7 @@ class Trainer:
                     prediction,
                     None if batch.terminated is None else batch.terminated[:, target_row],
                     None if batch.contacts is None else batch.contacts[:, target_row],
+                    weights,
                 )
             )
             for name, value in step_terms.items():
@@ -217,8 +218,8 @@ class Trainer:
             batch.states,
             batch.actions,
             self.config.data.history,
-            max_steps,
-            should_stop=should_stop,
+            schedule.max_steps,
+            schedule=schedule,
             on_step=on_step,
             record_uncertainty=record,
         )
@@ -247,9 +248,7 @@ class Trainer:
         flops = 0.0
         for _ in range(self.config.optim.minibatches_per_iteration):
             ids = torch.randint(0, self.train_windows.num_windows, (batch_size,), generator=self.generator).numpy()
-            losses, steps, uncertainty = self._minibatch_loss(
-                self.train_windows, ids, horizon.max_steps, horizon.should_stop, plan.bootstrap, record
-            )
+            losses, steps, uncertainty = self._minibatch_loss(self.train_windows, ids, horizon, plan.bootstrap, record)
             total = sum(self._loss_weight(name) * value for name, value in losses.items())
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
@@ -296,7 +295,11 @@ class Trainer:
         """Validation RMSE (normalized units) and uncertainty per forecast step, full horizon, no truncation."""
         history, horizon = self.config.data.history, self.config.data.forecast
         batches = (self.val_windows.batch(ids) for ids in chunked(self.val_ids, self.config.optim.batch_size))
-        errors = rollout_errors(self.model, batches, history, horizon, self.dataset.meta.layout)
+        # Validation draws (dropout masks, random-head feedback) must not move the training RNG stream, or a
+        # run resumed with another log.eval_interval would no longer continue as if never stopped.
+        devices = [self.device] if self.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            errors = rollout_errors(self.model, batches, history, horizon, self.dataset.meta.layout)
         metrics = {
             "world_model/val_rmse_mean": float(errors.rmse.mean()),
             "world_model/val_rmse_last": float(errors.rmse[-1]),
@@ -365,6 +368,8 @@ class Trainer:
             "model_config": to_dict(self.config.model),
             "model": self.model.state_dict(),
             "normalizer": self.normalizer.state_dict(),
+            "data_counts": {"segments": self.dataset.num_segments, "rows": self.dataset.num_rows},
+            "resolved_schedule": to_dict(self.schedule.config),
             "dataset_meta": dataclasses.asdict(self.dataset.meta),
             "iteration": self.iteration,
             "optimizer": self.optimizer.state_dict(),
@@ -405,6 +410,18 @@ class Trainer:
             raise ConfigError(
                 f"{path} was written with a different config (changed: {changed}); "
                 "use a new run_dir or the same config to resume"
+            )
+        counts = {"segments": self.dataset.num_segments, "rows": self.dataset.num_rows}
+        if state["data_counts"] != counts:
+            raise ConfigError(
+                f"{path} was trained on {state['data_counts']} of {self.config.data.path} but it now holds {counts}; "
+                "the split and normalization would change, so start a new run_dir"
+            )
+        resolved = changed_keys(state["resolved_schedule"], to_dict(self.schedule.config), ("iterations",))
+        if resolved:
+            raise ConfigError(
+                f"{path}: the schedule it trained with differs in {resolved} (e.g. an edited threshold_file); "
+                "restore it or start a new run_dir"
             )
         self.load_state_dict(state, str(path))
         _drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)

@@ -47,7 +47,7 @@ def test_adaptive_stops_computing_at_the_first_step_from_h_min_reaching_t(model_
                 actions,
                 32,
                 schedule.max_steps,
-                should_stop=schedule.should_stop,
+                schedule=schedule,
                 on_step=lambda step, prediction, row, seen=seen: seen.append(step),
                 record_uncertainty=True,
             )
@@ -62,16 +62,14 @@ def test_threshold_zero_stops_at_h_min_and_infinite_runs_to_h_max(model_and_batc
     for threshold, expected in ((0.0, 4), (1e9, 32)):
         schedule = Adaptive(threshold, h_min=4, h_max=32)
         with torch.no_grad():
-            stats = autoregressive_rollout(
-                model, states, actions, 32, 32, should_stop=schedule.should_stop, record_uncertainty=True
-            )
+            stats = autoregressive_rollout(model, states, actions, 32, 32, schedule=schedule, record_uncertainty=True)
         assert stats.executed_steps == expected
 
 
 def test_fixed_horizon_and_short_windows(model_and_batch) -> None:
     model, states, actions = model_and_batch
     model.steps = 0
-    stats = autoregressive_rollout(model, states, actions, 32, 8, should_stop=Fixed(8).should_stop)
+    stats = autoregressive_rollout(model, states, actions, 32, 8, schedule=Fixed(8))
     assert stats.executed_steps == 8 and model.steps == 7 and stats.batch_uncertainty == []
     with pytest.raises(ValueError, match="too short"):
         autoregressive_rollout(model, states[:, :40], actions[:, :40], 32, 16)

@@ -11,7 +11,7 @@ import torch
 from worldmodel.calibrate import CalibrateConfig, calibrate
 from worldmodel.checkpoint import load_world_model
 from worldmodel.config import ConfigError, load_config
-from worldmodel.dataset import DatasetMeta, DatasetWriter
+from worldmodel.dataset import DatasetMeta, DatasetWriter, TrajectoryDataset
 from worldmodel.io import provenance
 from worldmodel.metrics import read_jsonl
 from worldmodel.thresholds import lookup_threshold
@@ -173,6 +173,16 @@ def test_resume_continues_as_if_never_stopped(dataset_path: Path, tmp_path: Path
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert resumed.rollout_lengths == straight.rollout_lengths
     assert resumed.cumulative_flops == straight.cumulative_flops
+
+
+def test_resume_refuses_a_dataset_that_grew(tmp_path: Path) -> None:
+    data = write_linear_dataset(tmp_path / "data", segments=12)
+    Trainer(tiny_config(data, tmp_path / "run")).save_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    meta = TrajectoryDataset.open(data).meta
+    with DatasetWriter(data, meta, mode="append") as writer:
+        writer.append_segment(np.zeros((80, STATE_DIM)), np.zeros((80, ACTION_DIM)), np.zeros(80, dtype=bool))
+    with pytest.raises(ConfigError, match="now holds"):
+        Trainer(tiny_config(data, tmp_path / "run")).resume_if_possible()
 
 
 def test_checkpoint_round_trip_loads_a_ready_model(dataset_path: Path, tmp_path: Path) -> None:
