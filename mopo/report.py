@@ -67,7 +67,7 @@ def sweep_table(cells: list[dict[str, Any]]) -> str:
     lines = [header, "|" + "---|" * (len(SUMMARY) + 2)]
     stats = {key: _by_lambda(cells, key) for key, _ in SUMMARY}
     for index, value in enumerate(lambdas):
-        row = [f"{stats[key][1][index]:.2f} ± {stats[key][2][index]:.2f}" for key, _ in SUMMARY]
+        row = [f"{stats[key][1][index]:.4g} ± {stats[key][2][index]:.2g}" for key, _ in SUMMARY]
         lines.append(f"| {value:g} | {seeds[value]} | " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
