@@ -22,6 +22,7 @@ from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, gaussian
 
 VARIANTS = {
     "ensemble": ModelConfig(),
+    "per_head": ModelConfig(feedback="per_head"),
     "independent": ModelConfig(backbone="independent"),
     "mc_dropout": ModelConfig(kind="mc_dropout", dropout=0.1),
 }
