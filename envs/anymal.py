@@ -129,7 +129,8 @@ def reward_terms(
         "dof_torques_l2": next_state[:, layout.joint_torque].square().sum(-1),
         "dof_acc_l2": joint_acc.square().sum(-1),
         "action_rate_l2": (action - previous_action).square().sum(-1),
-        "feet_air_time": ((air_time - 0.5) * first_contact).sum(-1) * moving,
+        # Isaac Lab's last_air_time counts the landing step too, hence air_time + dt at the first contact.
+        "feet_air_time": ((air_time + dt - 0.5) * first_contact).sum(-1) * moving,
         "undesired_contacts": contacts[:, 0:4].sum(-1),
         "flat_orientation_l2": gravity[:, :2].square().sum(-1),
     }
@@ -264,19 +265,26 @@ class AnymalTask(Task):
         in_contact = contacts[:, 4:8] > 0.5
         context.air_time.copy_(torch.where(in_contact, torch.zeros_like(context.air_time), context.air_time + self.dt))
         context.command_time_left.sub_(self.dt)
-        expired = (context.command_time_left < 0.5 * self.dt).nonzero().squeeze(-1)  # robust to float32 round-off
-        if expired.numel():
-            self._sample_commands(context, expired, generator)
-            context.command_time_left[expired] = self.command_resampling_time
+        # Fresh commands are drawn for every env and kept where the old ones expired: no host sync on the step.
+        expired = context.command_time_left < 0.5 * self.dt  # robust to float32 round-off
+        fresh = self._draw_commands(len(expired), context.command.device, generator)
+        context.command.copy_(torch.where(expired.unsqueeze(-1), fresh, context.command))
+        context.command_time_left.copy_(
+            torch.where(
+                expired,
+                torch.full_like(context.command_time_left, self.command_resampling_time),
+                context.command_time_left,
+            )
+        )
 
-    def _sample_commands(self, context: AnymalContext, env_ids: Tensor, generator: torch.Generator | None) -> None:
-        device = context.command.device
-        count = len(env_ids)
+    def _draw_commands(self, count: int, device: torch.device | str, generator: torch.Generator | None) -> Tensor:
+        """``count`` commands (vx, vy, wz) uniform in the command range, ``standing_fraction`` of them zero."""
         draw = torch.rand(count, 3, device=device, generator=generator) * 2 - 1
         standing = torch.rand(count, device=device, generator=generator) < self.standing_fraction
-        context.command[env_ids] = (
-            torch.where(standing.unsqueeze(-1), torch.zeros_like(draw), draw) * self.command_range
-        )
+        return torch.where(standing.unsqueeze(-1), torch.zeros_like(draw), draw) * self.command_range
+
+    def _sample_commands(self, context: AnymalContext, env_ids: Tensor, generator: torch.Generator | None) -> None:
+        context.command[env_ids] = self._draw_commands(len(env_ids), context.command.device, generator)
 
     def reward(
         self, state: Tensor, action: Tensor, next_state: Tensor, **extra: Any

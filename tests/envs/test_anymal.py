@@ -275,8 +275,9 @@ def test_each_reward_term_matches_a_hand_computation_and_they_sum_to_the_total(t
             "undesired_contacts": -1.0 * contacts[i, :4].sum().item(),
             "flat_orientation_l2": -5.0 * (n[i, 6] ** 2 + n[i, 7] ** 2),
         }
-        # feet: env 0 lands LF (0.7 s) and LH (0.3 s) after flights, RF was in contact; env 1 moves too slowly
-        expected["feet_air_time"] = 0.5 * ((0.7 - 0.5) + (0.3 - 0.5)) if i == 0 else 0.0
+        # feet: env 0 lands LF (0.7 s) and LH (0.3 s) after flights, RF was in contact; env 1 moves too slowly.
+        # The landing step counts as air time too (Isaac Lab's last_air_time), hence + dt.
+        expected["feet_air_time"] = 0.5 * ((0.7 + dt - 0.5) + (0.3 + dt - 0.5)) if i == 0 else 0.0
         for name, value in expected.items():
             assert terms[name][i].item() == pytest.approx(value * dt, rel=1e-5, abs=1e-9), (name, i)
 
