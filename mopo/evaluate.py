@@ -528,9 +528,13 @@ def load_evaluate_config(path: str | Path | None = None, overrides: list[str] | 
     if overrides:
         data = merge(data, parse_overrides(overrides))
     data = map_lambda_alias(data, where)
-    run_file = Path(str(data.get("policy", ""))) / "run.json"
-    if data.get("policy") and run_file.is_file():
-        run = json.loads(run_file.read_text())
+    policy = Path(str(data.get("policy", "")))
+    run = None
+    if data.get("policy") and (policy / "run.json").is_file():
+        run = json.loads((policy / "run.json").read_text())
+    elif data.get("policy") and policy.is_file():
+        run = load_policy(policy)[1] or None  # an exported policy.pt carries its run's description
+    if run is not None and "world_model" in run:
         recorded = {"world_model": run["world_model"], "imagination": run["config"]["imagination"]}
         data = merge(recorded, data)
     return from_dict(EvaluateConfig, data, where)

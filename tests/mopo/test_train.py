@@ -153,6 +153,9 @@ def test_evaluate_a_trained_run(trained) -> None:
     written = json.loads((run_dir / "evaluation.json").read_text())
     assert written["setup"]["policy_metadata"]["penalty_lambda"] == 0.5
     assert np.isfinite(written["gap"]["return"])
+    # An exported policy file alone finds its world model and imagination settings in its own metadata.
+    from_file = load_evaluate_config(None, [f"policy={run_dir / 'exported' / 'policy.pt'}", "device=cpu"])
+    assert from_file.world_model == config.world_model and from_file.imagination == config.imagination
 
 
 def test_bad_input(wm_run: Path, tmp_path: Path, trained) -> None:
