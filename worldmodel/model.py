@@ -535,7 +535,7 @@ def state_loss(
     weights: Tensor | None = None,
     dims: Tensor | None = None,
 ) -> Tensor:
-    """The state term of one predicted step: :func:`gaussian_nll` (``nll``) or :func:`mse` (``mse``).
+    """The state term of one predicted step: :func:`gaussian_nll` (``nll``), :func:`beta_nll` or :func:`mse`.
 
     Args:
         prediction: Members (E, B, D).

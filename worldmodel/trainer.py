@@ -46,7 +46,7 @@ from worldmodel.io import (
     seed_everything,
 )
 from worldmodel.metrics import MetricLogger, read_jsonl
-from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, state_loss
+from worldmodel.model import ModelConfig, Prediction, WorldModel, auxiliary_losses, state_loss
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.thresholds import estimator_key, lookup_threshold
 
@@ -199,7 +199,7 @@ class Trainer:
         terms: dict[str, list[torch.Tensor]] = {}
         loss_config = self.config.loss
 
-        def on_step(step: int, prediction, target_row: int) -> None:
+        def on_step(step: int, prediction: Prediction, target_row: int) -> None:
             target = batch.states[:, target_row]
             step_terms = {"state": state_loss(prediction, target, loss_config.state, weights, self.informative_dims)}
             step_terms.update(
@@ -257,7 +257,7 @@ class Trainer:
             self.optimizer.step()
             executed.append(steps)
             for name, value in losses.items():
-                loss_sums[name] = loss_sums.get(name, 0.0) + float(value.detach())
+                loss_sums[name] = loss_sums.get(name, 0.0) + value.detach()  # summed on the device, read once
             step_uncertainty[: len(uncertainty)] += uncertainty
             step_counts[: len(uncertainty)] += 1
             flops += training_flops(self.model, batch_size, history, steps)
@@ -272,7 +272,7 @@ class Trainer:
         if plan.phase == "warmup_full":
             self.warmup_uncertainty.append(mean_uncertainty.tolist())
         self.iteration += 1
-        metrics = {f"world_model/loss_{name}": value / count for name, value in loss_sums.items()}
+        metrics = {f"world_model/loss_{name}": float(value) / count for name, value in loss_sums.items()}
         metrics.update(
             {
                 "world_model/rollout_length": rollout_length,
@@ -345,7 +345,7 @@ class Trainer:
         return {f"anchor@{k}": float(np.median(table[:, k - 1])) for k in range(1, table.shape[1] + 1)}
 
     def write_calibration(self) -> None:
-
+        """Writes ``run_dir/calibration.json`` (anchor@k thresholds of this run) when a full warm-up was seen."""
         thresholds = self.calibration()
         if thresholds:
             atomic_write_json(
