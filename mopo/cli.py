@@ -3,7 +3,7 @@
 Examples::
 
     mopo collect --config configs/ant/collect.yaml
-    mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=data/ant_quick
+    mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=runs/collect/ant_quick/dataset
     mopo eval-wm runs=[runs/wm/ant_adaptive_quick,runs/wm/ant_fixed32_quick] out=runs/eval
     mopo calibrate --config configs/ant/calibrate_quick.yaml
     mopo train-policy --config configs/ant/mopo_quick.yaml lambda=1.0
