@@ -42,6 +42,8 @@ this URDF's axes (HFE and KFE axes all +y in the base frame) it puts the knees b
 X-configuration, with the feet below and slightly outboard of the hips."""
 CONTACT_NAMES = tuple(f"{leg}_THIGH" for leg in LEGS) + tuple(f"{leg}_FOOT" for leg in LEGS)
 """The 8 contact flags: 4 thighs then 4 feet; a flag is 1 when the body's net contact force exceeds 1 N."""
+CONTACT_SLICES = {"thighs": slice(0, 4), "feet": slice(4, 8)}
+"""Named groups of :data:`CONTACT_NAMES`."""
 
 ANYMAL_LAYOUT = StateLayout.from_sizes(
     {
@@ -118,7 +120,7 @@ def reward_terms(
     lin_vel, ang_vel = next_state[:, layout.base_lin_vel], next_state[:, layout.base_ang_vel]
     gravity = next_state[:, layout.projected_gravity]
     joint_acc = (next_state[:, layout.joint_vel] - state[:, layout.joint_vel]) / dt
-    feet = contacts[:, 4:8]
+    feet = contacts[:, CONTACT_SLICES["feet"]]
     first_contact = feet * (air_time > 0).to(feet.dtype)
     moving = (command[:, :2].norm(dim=-1) > 0.1).to(state.dtype)
     values = {
@@ -131,7 +133,7 @@ def reward_terms(
         "action_rate_l2": (action - previous_action).square().sum(-1),
         # Isaac Lab's last_air_time counts the landing step too, hence air_time + dt at the first contact.
         "feet_air_time": ((air_time + dt - 0.5) * first_contact).sum(-1) * moving,
-        "undesired_contacts": contacts[:, 0:4].sum(-1),
+        "undesired_contacts": contacts[:, CONTACT_SLICES["thighs"]].sum(-1),
         "flat_orientation_l2": gravity[:, :2].square().sum(-1),
     }
     return {name: weights[name] * value * dt for name, value in values.items()}
@@ -231,18 +233,19 @@ class AnymalTask(Task):
         context: AnymalContext,
         env_ids: Tensor,
         generator: torch.Generator | None = None,
-        *,
-        previous_action: Tensor | None = None,
-        foot_contact_history: Tensor | None = None,
+        history_actions: Tensor | None = None,
+        history_contacts: Tensor | None = None,
     ) -> None:
         """Resets the envs ``env_ids`` (M,) in place: new commands, full 10 s until the next resampling.
 
         Args:
-            previous_action: (M, 12) the action before the start state (imagination: the data action of the
-                history's second-to-last row); zero when not given (the simulator after a reset).
-            foot_contact_history: (M, T, 4) foot contact flags of the rows up to the start state; the air time is
-                dt times the number of trailing rows without contact. Zero when not given.
+            history_actions: (M, T, 12) data actions of the history; its second-to-last row led to the start
+                state and becomes the previous action. Zero when not given (the simulator after a reset).
+            history_contacts: (M, T, 8) contact flags of the history's rows; each foot's air time is dt times the
+                number of trailing rows without contact. Zero when not given.
         """
+        previous_action = None if history_actions is None else history_actions[:, -2]
+        foot_contact_history = None if history_contacts is None else history_contacts[..., CONTACT_SLICES["feet"]]
         self._sample_commands(context, env_ids, generator)
         context.command_time_left[env_ids] = self.command_resampling_time
         action = torch.zeros(len(env_ids), self.action_dim, device=context.command.device)
@@ -262,7 +265,7 @@ class AnymalTask(Task):
             action: a_t (N, 12). contacts: flags of s_{t+1} (N, 8), thighs then feet.
         """
         context.previous_action.copy_(action)
-        in_contact = contacts[:, 4:8] > 0.5
+        in_contact = contacts[:, CONTACT_SLICES["feet"]] > 0.5
         context.air_time.copy_(torch.where(in_contact, torch.zeros_like(context.air_time), context.air_time + self.dt))
         context.command_time_left.sub_(self.dt)
         # Fresh commands are drawn for every env and kept where the old ones expired: no host sync on the step.

@@ -149,9 +149,20 @@ class Task(ABC):
         return None
 
     def reset_context(
-        self, context: Any, env_ids: torch.Tensor, generator: torch.Generator | None = None, **start: Any
+        self,
+        context: Any,
+        env_ids: torch.Tensor,
+        generator: torch.Generator | None = None,
+        history_actions: torch.Tensor | None = None,
+        history_contacts: torch.Tensor | None = None,
     ) -> None:
-        """Resets the envs ``env_ids`` (M,) of ``context`` in place; ``start`` holds task-specific start data."""
+        """Resets the envs ``env_ids`` (M,) of ``context`` in place.
+
+        Args:
+            history_actions: Raw data actions of the real history each env starts from (imagination and the
+                simulator evaluation), ``None`` after a plain simulator reset. Shape: (M, T, A).
+            history_contacts: The history's contact flags, where the task has them. Shape: (M, T, C).
+        """
         return None
 
     def advance_context(

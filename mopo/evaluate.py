@@ -17,7 +17,7 @@ world-model backend and once through the simulator (:mod:`mopo.dynamics`), and r
 
 Shared by both sides, so a gap is model error and not a mismatch: the start histories (their last state is the
 start state), the task context (commands, previous action, air time: the evaluator owns one per rollout, started
-from the histories by :func:`~mopo.imagination.context_start` and drawn from a generator seeded ``eval.seed``, so
+from the histories by ``task.reset_context`` and drawn from a generator seeded ``eval.seed``, so
 both sides see the same commands at every step), the policy observation ``task.policy_observation(state,
 context=...)``, the action clipping (non-finite -> 0, then the action box, as the imagination does), the reward
 ``task.reward(state, action, next_state, context=..., contacts=...)`` on raw states with the backend's contacts
@@ -54,7 +54,7 @@ from mopo.dynamics import (
     action_bounds,
     load_imagination_data,
 )
-from mopo.imagination import ImaginationConfig, context_start, start_rows
+from mopo.imagination import ImaginationConfig, start_rows
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
 from worldmodel.data import Batch, Normalizer
@@ -289,8 +289,8 @@ class SimEvaluator:
         generator = torch.Generator(device=self.device).manual_seed(self.config.seed)
         context = task.initial_context(count, self.device, generator)
         actions = self.normalizer.denormalize_actions(self.histories.actions.to(self.device))
-        start = context_start(task, actions, self.histories.contacts)
-        task.reset_context(context, torch.arange(count, device=self.device), generator, **start)
+        contacts = None if self.histories.contacts is None else self.histories.contacts.to(self.device)
+        task.reset_context(context, torch.arange(count, device=self.device), generator, actions, contacts)
         states = [state]
         rewards = torch.zeros(horizon, count, device=self.device)
         uncertainty = torch.zeros(horizon, count, device=self.device)

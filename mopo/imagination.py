@@ -49,7 +49,8 @@ Task context (``Task.initial_context``): per-env quantities that the reward and 
 lacks (ANYmal: the velocity command, the previous action, the feet air time). The env holds one context for its N
 envs on its device, drawn from its own generator (seeded ``seed + CONTEXT_SEED_OFFSET``, a stream apart from the
 head draws). Commands are not in the dataset: each episode draws fresh ones and the context resamples them (ANYmal:
-every 10 s). A reset env's context starts from its history (:func:`context_start`): the previous action is the
+every 10 s). A reset env's context starts from its history (``task.reset_context`` gets its actions and contact
+flags; for ANYmal the previous action is the
 data action of the history's second-to-last row and the feet air time is counted over the history's contact flags.
 Tasks without a context (Ant) get ``context=None`` everywhere.
 
@@ -60,7 +61,6 @@ histories are gathered from the dataset on the host); episode statistics reuse t
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from dataclasses import dataclass
 from typing import Any, Literal, get_args, get_type_hints
@@ -71,7 +71,6 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 from torch import Tensor
 
-from envs.anymal import CONTACT_NAMES as ANYMAL_CONTACT_NAMES
 from envs.task import Task, make_task
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import ConfigError, from_dict, to_dict
@@ -89,8 +88,6 @@ LOG_PREFIX = "/imagination/"
 CONTEXT_SEED_OFFSET = 7919
 """The context's generator is seeded ``seed + CONTEXT_SEED_OFFSET`` so its draws (commands) are a stream apart from
 the head draws seeded ``seed``."""
-ANYMAL_FOOT_IDS = [i for i, name in enumerate(ANYMAL_CONTACT_NAMES) if name.endswith("_FOOT")]
-"""Columns of the foot flags among ANYmal's contacts (``foot_contact_history`` of its ``reset_context``)."""
 
 
 @dataclass
@@ -179,28 +176,6 @@ def start_rows(dataset: TrajectoryDataset, segment_ids: np.ndarray, history: int
     first = np.repeat(dataset.segment_starts[ids].astype(np.int64), counts)
     offsets = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
     return first + offsets
-
-
-def context_start(task: Task, actions: Tensor, contacts: Tensor | None) -> dict[str, Tensor]:
-    """The start data of ``task.reset_context`` for envs starting from histories, by the keywords it declares.
-
-    Args:
-        task: The task.
-        actions: Raw data actions of the histories. Shape: (M, H, A).
-        contacts: Raw contact flags of the history rows, or None. Shape: (M, H, C).
-
-    Returns:
-        ``previous_action`` (M, A): the action of the second-to-last row (it led to the start state), and
-        ``foot_contact_history`` (M, H, F): the foot flags of every row, where ``reset_context`` takes them;
-        ``{}`` for a task whose context needs no start data (Ant).
-    """
-    declared = inspect.signature(task.reset_context).parameters
-    start: dict[str, Tensor] = {}
-    if "previous_action" in declared:
-        start["previous_action"] = actions[:, -2]
-    if "foot_contact_history" in declared and contacts is not None:
-        start["foot_contact_history"] = contacts[..., ANYMAL_FOOT_IDS]
-    return start
 
 
 def contacts_from_head(prediction: Any) -> Tensor | None:
@@ -467,7 +442,7 @@ class ImaginationEnv(VecEnv):
 
     def _reset_envs(self, env_ids: Tensor, histories: Batch | None) -> None:
         """Warms the GRU on the K histories and scatters hidden, state, head and counters into env_ids (K,); resets
-        their context from the histories (:func:`context_start`)."""
+        their context from the histories (``task.reset_context`` with the history's actions and contacts)."""
         if histories is None:
             histories = self.sample_histories(env_ids.numel())
         states = histories.states.to(self.device)
@@ -483,8 +458,8 @@ class ImaginationEnv(VecEnv):
         self._episode_raw_return = self._episode_raw_return.index_fill(0, env_ids, 0.0)
         self._episode_penalty = self._episode_penalty.index_fill(0, env_ids, 0.0)
         contacts = None if histories.contacts is None else histories.contacts.to(self.device)
-        start = context_start(self.task, self.normalizer.denormalize_actions(actions), contacts)
-        self.task.reset_context(self.context, env_ids, self._context_generator, **start)
+        history_actions = self.normalizer.denormalize_actions(actions)
+        self.task.reset_context(self.context, env_ids, self._context_generator, history_actions, contacts)
 
     # ------------------------------------------------------------------------------------------------------
     # helpers

@@ -295,8 +295,9 @@ def test_context_tracks_air_time_previous_action_and_resamples_commands(task: An
     assert (context.air_time[:, :2] == 0).all() and (context.previous_action == 498).all()
     task.advance_context(context, torch.zeros(4, 12), feet_down, gen)
     assert not torch.equal(context.command, first) and (context.command_time_left == 10.0).all()
-    history = torch.tensor([[[1, 1, 1, 1], [1, 0, 1, 0], [1, 0, 0, 0]]], dtype=torch.float32)
-    task.reset_context(context, torch.tensor([1]), gen, foot_contact_history=history)
+    feet = torch.tensor([[[1, 1, 1, 1], [1, 0, 1, 0], [1, 0, 0, 0]]], dtype=torch.float32)
+    history = torch.cat([torch.zeros(1, 3, 4), feet], dim=-1)  # thighs never touch
+    task.reset_context(context, torch.tensor([1]), gen, history_contacts=history)
     torch.testing.assert_close(context.air_time[1], torch.tensor([0.0, 0.04, 0.02, 0.04]))
     draws = task.initial_context(20000, generator=gen).command
     standing = (draws == 0).all(dim=1).float().mean().item()
