@@ -49,9 +49,9 @@ Task context (``Task.initial_context``): per-env quantities that the reward and 
 lacks (ANYmal: the velocity command, the previous action, the feet air time). The env holds one context for its N
 envs on its device, drawn from its own generator (seeded ``seed + CONTEXT_SEED_OFFSET``, a stream apart from the
 head draws). Commands are not in the dataset: each episode draws fresh ones and the context resamples them (ANYmal:
-every 10 s). A reset env's context starts from its history (``task.reset_context`` gets its actions and contact
-flags; for ANYmal the previous action is the
-data action of the history's second-to-last row and the feet air time is counted over the history's contact flags.
+every 10 s). A reset env's context starts from its history: ``task.reset_context`` gets the history's actions and
+contact flags (ANYmal takes the data action of the second-to-last row as the previous action and counts the feet
+air time over the contact flags).
 Tasks without a context (Ant) get ``context=None`` everywhere.
 
 Host synchronisation: a step has one device-to-host transfer, the indices of the envs that reset (their
