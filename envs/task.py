@@ -175,6 +175,14 @@ class Task(ABC):
         """Moves ``context`` on by one step in place, after the reward: ``action`` (N, A), ``contacts`` (N, C)."""
         return None
 
+    def action_bounds(self, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+        """The action box (low, high), each (A,) float32, read from the simulator's action space."""
+        env = self.make_env()
+        low = torch.as_tensor(env.action_space.low, dtype=torch.float32, device=device)
+        high = torch.as_tensor(env.action_space.high, dtype=torch.float32, device=device)
+        env.close()
+        return low, high
+
     @property
     def observation_dim(self) -> int:
         """O, the width of :meth:`policy_observation`."""

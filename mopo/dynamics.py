@@ -75,15 +75,6 @@ class DynamicsBackend(Protocol):
     def close(self) -> None: ...
 
 
-def action_bounds(task: Task, device: torch.device | str = "cpu") -> tuple[Tensor, Tensor]:
-    """The task's action box (low, high), each (A,) float32, read from its simulator's action space."""
-    env = task.make_env()
-    low = torch.as_tensor(env.action_space.low, dtype=torch.float32, device=device)
-    high = torch.as_tensor(env.action_space.high, dtype=torch.float32, device=device)
-    env.close()
-    return low, high
-
-
 class SimulatorBackend:
     """N MuJoCo simulators of ``task`` (stepped in a Python loop; MuJoCo is single-env).
 

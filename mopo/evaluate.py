@@ -51,7 +51,6 @@ from mopo.dynamics import (
     ImaginationData,
     SimulatorBackend,
     WorldModelBackend,
-    action_bounds,
     load_imagination_data,
 )
 from mopo.imagination import ImaginationConfig, start_rows
@@ -212,7 +211,7 @@ class SimEvaluator:
         self.setup = dict(setup or {})
         self.behaviour = behaviour
         self.device = histories.states.device
-        self.action_low, self.action_high = action_bounds(task, self.device)
+        self.action_low, self.action_high = task.action_bounds(self.device)
 
     @classmethod
     def from_world_model(

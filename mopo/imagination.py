@@ -249,10 +249,7 @@ class ImaginationEnv(VecEnv):
         self.max_episode_length = config.horizon
         self.num_members = model.num_members
 
-        env = task.make_env()
-        self.action_low = torch.as_tensor(env.action_space.low, dtype=torch.float32, device=self.device)
-        self.action_high = torch.as_tensor(env.action_space.high, dtype=torch.float32, device=self.device)
-        env.close()
+        self.action_low, self.action_high = task.action_bounds(self.device)
         if state_bounds is None:
             state_bounds = data_state_bounds(windows.dataset, windows.segment_ids)
         low, high = (torch.as_tensor(b, dtype=torch.float32, device=self.device) for b in state_bounds)

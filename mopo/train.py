@@ -52,12 +52,11 @@ from worldmodel.config import ConfigError, changed_keys, from_dict, merge, parse
 from worldmodel.io import (
     atomic_write,
     atomic_write_json,
-    atomic_write_text,
     provenance,
     resolve_device,
     seed_everything,
 )
-from worldmodel.metrics import MetricLogger, read_jsonl
+from worldmodel.metrics import MetricLogger, drop_rows_after
 
 ProgressCallback = Callable[[dict[str, Any]], None]
 
@@ -324,10 +323,7 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     runner.current_learning_iteration = completed
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
-    metrics_file = run_dir / "metrics.jsonl"
-    if metrics_file.exists():
-        kept = [row for row in read_jsonl(metrics_file) if row.get("step", 0) <= completed]
-        atomic_write_text(metrics_file, "".join(json.dumps(row) + "\n" for row in kept))
+    drop_rows_after(run_dir / "metrics.jsonl", completed)
 
     evaluator = None
     if config.sim_eval_starts > 0:

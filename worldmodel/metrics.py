@@ -93,3 +93,15 @@ def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue
     return rows
+
+
+def drop_rows_after(path: str | Path, step: int) -> None:
+    """Rewrites a metrics JSONL (atomically) without the rows logged after ``step``; a resumed run recomputes
+    them. Torn lines are dropped too."""
+    from worldmodel.io import atomic_write_text
+
+    path = Path(path)
+    if not path.exists():
+        return
+    kept = [row for row in read_jsonl(path) if row.get("step", 0) <= step]
+    atomic_write_text(path, "".join(json.dumps(row) + "\n" for row in kept))

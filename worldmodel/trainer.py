@@ -21,7 +21,6 @@ forecast step, uncertainty per step and wall time. Checkpoints are self-containe
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -40,12 +39,11 @@ from worldmodel.horizon import HorizonSchedule, ScheduleConfig, TrainingSchedule
 from worldmodel.io import (
     atomic_torch_save,
     atomic_write_json,
-    atomic_write_text,
     provenance,
     resolve_device,
     seed_everything,
 )
-from worldmodel.metrics import MetricLogger, read_jsonl
+from worldmodel.metrics import MetricLogger, drop_rows_after, read_jsonl
 from worldmodel.model import ModelConfig, Prediction, WorldModel, auxiliary_losses, state_loss
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.thresholds import estimator_key, lookup_threshold
@@ -424,7 +422,7 @@ class Trainer:
                 "restore it or start a new run_dir"
             )
         self.load_state_dict(state, str(path))
-        _drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
+        drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
         return True
 
     def load_state_dict(self, state: dict[str, Any], where: str = "checkpoint") -> None:
@@ -494,19 +492,3 @@ def resolve_threshold(config: TrainConfig) -> float:
             "schedule.threshold_file=<thresholds.yaml written by mopo calibrate> (with schedule.anchor=k)"
         )
     return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor)
-
-
-def _drop_rows_after(path: Path, iteration: int) -> None:
-    """Removes metric rows logged after ``iteration`` (they are recomputed on resume)."""
-    if not path.exists():
-        return
-
-    kept = [line for line in path.read_text().splitlines() if _row_step(line) <= iteration]
-    atomic_write_text(path, "".join(line + "\n" for line in kept))
-
-
-def _row_step(line: str) -> int:
-    try:
-        return int(json.loads(line)["step"])
-    except (ValueError, KeyError, TypeError):
-        return 1 << 62
