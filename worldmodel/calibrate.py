@@ -18,7 +18,7 @@ import numpy as np
 
 from worldmodel.config import ConfigError, load_config, to_dict
 from worldmodel.io import versions
-from worldmodel.thresholds import estimator_key, write_thresholds
+from worldmodel.thresholds import dataset_source, estimator_key, write_thresholds
 from worldmodel.trainer import TrainConfig, Trainer
 
 
@@ -52,11 +52,12 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
     """Runs the warm-ups, averages the thresholds and writes them into ``config.output``.
 
     Returns:
-        The entry written: thresholds per anchor, per-run values, the runs' folders and provenance.
+        The entry written: thresholds per anchor, their source (task, state layout, dataset), per-run values,
+        the runs' folders and provenance.
     """
     per_run: list[dict[str, float]] = []
     runs = []
-    train_config = None
+    train_config, trainer = None, None
     for seed in range(config.seeds):
         run_dir = Path(config.run_dir) / f"seed_{seed}"
         overrides = [*config.train_overrides, f"seed={seed}", f"run_dir={run_dir}"]
@@ -79,13 +80,13 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
             raise ConfigError(f"calibrate: anchors {missing} exceed the warm-up horizon {len(thresholds)}")
         per_run.append({f"anchor@{k}": thresholds[f"anchor@{k}"] for k in config.anchors})
         runs.append(str(run_dir))
-    assert train_config is not None
+    assert train_config is not None and trainer is not None
     averaged = {key: float(np.mean([run[key] for run in per_run])) for key in per_run[0]}
     entry = {
         "thresholds": averaged,
+        "source": dataset_source(trainer.dataset),
         "per_run": per_run,
         "runs": runs,
-        "dataset": train_config.data.path,
         "warmup": [train_config.schedule.warmup_single_iterations, train_config.schedule.warmup_full_iterations],
         "calibrate_config": to_dict(config),
         "versions": versions(),

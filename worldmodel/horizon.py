@@ -157,7 +157,8 @@ class ScheduleConfig:
     set after calibration with :meth:`TrainingSchedule.with_threshold`."""
     threshold_file: str | None = None
     """``adaptive`` without ``threshold``: a frozen-thresholds YAML written by ``mopo calibrate``; T is its
-    entry for this model's estimator at ``anchor``."""
+    entry for this model's estimator at ``anchor``. The entry must have been calibrated on the task and state
+    layout of ``data.path`` (:func:`worldmodel.thresholds.check_source`)."""
     anchor: int = 2
     """anchor@k of the frozen threshold looked up in ``threshold_file`` (the paper's default is anchor@2)."""
     scripted_lengths: list[int] = field(default_factory=list)

@@ -1,20 +1,53 @@
 """Frozen-threshold files: the anchor@k thresholds of adaptive truncation, per uncertainty estimator.
 
 The file is YAML, one entry per estimator (``ensemble``, ``mc_dropout_p0.8``, ...), each with the averaged
-``thresholds`` (``anchor@k`` -> T) and how they were measured (runs, dataset, versions). ``mopo calibrate``
-writes it; a ``train-wm`` config refers to it with ``schedule.threshold_file`` and ``schedule.anchor``.
+``thresholds`` (``anchor@k`` -> T), their ``source`` (task, state layout and dataset they were measured on) and
+how they were measured (runs, versions). ``mopo calibrate`` writes it; a ``train-wm`` config refers to it with
+``schedule.threshold_file`` and ``schedule.anchor``.
+
+A threshold is an absolute level of one model's uncertainty on one task's state layout, so
+:func:`lookup_threshold` given the training dataset refuses an entry from another task or layout, and warns
+(:class:`ThresholdSourceWarning`) when only the dataset differs, or when an entry written before sources were
+recorded cannot be checked.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from worldmodel.config import ConfigError
+from worldmodel.dataset import TrajectoryDataset
 from worldmodel.io import atomic_write_text
 from worldmodel.model import ModelConfig
+
+SOURCE_KEYS = ("task", "state_dim", "state_layout", "dataset", "dataset_rows", "dataset_id")
+"""What an entry's ``source`` records of the data it was calibrated on."""
+_ID_SAMPLE_ROWS = 256
+"""State rows hashed at each end of a dataset: a constant-cost look at the values beside the meta."""
+_SHOWN_DIFFERENCES = 4
+
+
+class ThresholdSourceWarning(UserWarning):
+    """Thresholds calibrated on another dataset of the same task and layout, or whose source is not recorded."""
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block-style YAML, except that lists of numbers (layout spans, anchors) stay on one line."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
+    numbers = bool(data) and all(isinstance(item, (int, float)) for item in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=numbers)
+
+
+_Dumper.add_representer(list, _represent_list)
 
 
 def estimator_key(model: ModelConfig) -> str:
@@ -22,6 +55,35 @@ def estimator_key(model: ModelConfig) -> str:
     if model.kind == "mc_dropout":
         return f"mc_dropout_p{model.dropout:g}"
     return "ensemble" if model.backbone == "shared" else f"ensemble_{model.backbone}"
+
+
+def dataset_id(dataset: TrajectoryDataset) -> str:
+    """Content id of a dataset: 16 hex digits of a sha256 of its meta, segment lengths and end rows.
+
+    The meta's provenance (config, versions, creation time) is left out, so that the same data collected
+    again with the same seed keeps its id; the lengths change with every appended segment, and the first and
+    last :data:`_ID_SAMPLE_ROWS` state rows tell apart two collections that agree in both. Constant cost: the
+    columns are not read beyond those rows. A copied or moved dataset keeps its id.
+    """
+    meta = {key: value for key, value in dataset.meta.to_dict().items() if key != "provenance"}
+    digest = hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode())
+    digest.update(np.ascontiguousarray(dataset.segment_lengths, dtype="<i8").tobytes())
+    for rows in (dataset.states[:_ID_SAMPLE_ROWS], dataset.states[-_ID_SAMPLE_ROWS:]):
+        digest.update(np.ascontiguousarray(rows, dtype="<f4").tobytes())
+    return digest.hexdigest()[:16]
+
+
+def dataset_source(dataset: TrajectoryDataset) -> dict[str, Any]:
+    """The ``source`` a thresholds entry records: task, state layout and dataset (path, rows, content id)."""
+    meta = dataset.meta
+    return {
+        "task": meta.task,
+        "state_dim": meta.state_dim,
+        "state_layout": {name: [int(start), int(stop)] for name, (start, stop) in meta.layout.items()},
+        "dataset": str(dataset.path),
+        "dataset_rows": dataset.num_rows,
+        "dataset_id": dataset_id(dataset),
+    }
 
 
 def write_thresholds(path: str | Path, estimator: str, entry: dict[str, Any]) -> None:
@@ -33,8 +95,11 @@ def write_thresholds(path: str | Path, estimator: str, entry: dict[str, Any]) ->
         "# Frozen uncertainty thresholds for adaptive rollout truncation, written by `mopo calibrate`.\n"
         "# thresholds[anchor@k]: median over the full-horizon warm-up iterations of the batch-mean epistemic\n"
         "# uncertainty at forecast step k, averaged over the runs listed.\n"
+        "# source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm\n"
+        "# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.\n"
     )
-    atomic_write_text(path, header + yaml.safe_dump(table, sort_keys=False))
+    text = yaml.dump(table, Dumper=_Dumper, sort_keys=False, allow_unicode=True)
+    atomic_write_text(path, header + text)
 
 
 def read_thresholds(path: str | Path) -> dict[str, Any]:
@@ -55,11 +120,19 @@ def read_thresholds(path: str | Path) -> dict[str, Any]:
     return table
 
 
-def lookup_threshold(path: str | Path, estimator: str, anchor: int) -> float:
+def lookup_threshold(path: str | Path, estimator: str, anchor: int, dataset_path: str | Path | None = None) -> float:
     """The frozen threshold of ``estimator`` at ``anchor@k`` in a thresholds YAML.
 
+    Args:
+        path: The thresholds YAML.
+        estimator: :func:`estimator_key` of the model.
+        anchor: k of ``anchor@k``.
+        dataset_path: The dataset the threshold will be used on; when given, the entry's source is checked
+            against it (:func:`check_source`).
+
     Raises:
-        ConfigError: If the estimator or anchor is not in the file (says what is).
+        ConfigError: If the estimator or anchor is not in the file (says what is), or the entry was calibrated
+            on another task or state layout.
     """
     table = read_thresholds(path)
     if estimator not in table:
@@ -67,8 +140,78 @@ def lookup_threshold(path: str | Path, estimator: str, anchor: int) -> float:
             f"thresholds file {path} has no entry for estimator {estimator!r} (has {sorted(table)}); "
             "run `mopo calibrate` with this model config"
         )
-    thresholds = table[estimator].get("thresholds", {})
+    entry = table[estimator]
+    if dataset_path is not None:
+        check_source(path, estimator, entry, TrajectoryDataset.open(dataset_path, verify=False))
+    thresholds = entry.get("thresholds", {})
     key = f"anchor@{anchor}"
     if key not in thresholds:
         raise ConfigError(f"thresholds file {path}: {estimator} has no {key} (has {sorted(thresholds)})")
     return float(thresholds[key])
+
+
+def check_source(path: str | Path, estimator: str, entry: dict[str, Any], dataset: TrajectoryDataset) -> None:
+    """Checks that a thresholds entry was calibrated on ``dataset``'s task and state layout.
+
+    Warns (one :class:`ThresholdSourceWarning` per call) when the task and layout match but the dataset content does
+    not, or when the entry records no source (files written before sources were recorded).
+
+    Raises:
+        ConfigError: If the task or the state layout differ, or the recorded source is malformed.
+    """
+    actual = dataset_source(dataset)
+    where = f"thresholds file {path}: {estimator}"
+    redo = (
+        f"recalibrate on this data with `mopo calibrate --config <calibrate YAML whose train_config has "
+        f"data.path={dataset.path}>` and set schedule.threshold_file to its output"
+    )
+    source = entry.get("source")
+    if source is None:
+        warnings.warn(
+            f"{where} does not record the task, layout and dataset it was calibrated on (written before sources "
+            f"were; its dataset field: {entry.get('dataset', 'none')}), so it is not checked against {dataset.path} "
+            f"(task {actual['task']!r}); {redo}",
+            ThresholdSourceWarning,
+            stacklevel=3,
+        )
+        return
+    missing = [key for key in SOURCE_KEYS if not isinstance(source, dict) or key not in source]
+    if missing or not isinstance(source["state_layout"], dict):
+        raise ConfigError(
+            f"{where}: source should hold {list(SOURCE_KEYS)} with state_layout a mapping name: [start, stop], "
+            f"got {source!r}; {redo}"
+        )
+    if source["task"] != actual["task"]:
+        raise ConfigError(
+            f"{where} was calibrated on task {source['task']!r} ({source['dataset']}) but {dataset.path} holds task "
+            f"{actual['task']!r}; {redo}"
+        )
+    difference = _layout_difference(source, actual)
+    if difference:
+        raise ConfigError(
+            f"{where} was calibrated on another state layout of task {actual['task']!r} than {dataset.path} "
+            f"(file vs dataset: {difference}); {redo}"
+        )
+    if source["dataset_id"] != actual["dataset_id"]:
+        warnings.warn(
+            f"{where} was calibrated on {source['dataset']} ({source['dataset_rows']} rows, id "
+            f"{source['dataset_id']}) but training uses {dataset.path} ({actual['dataset_rows']} rows, id "
+            f"{actual['dataset_id']}), same task and layout; if the data differ in kind, {redo}",
+            ThresholdSourceWarning,
+            stacklevel=3,
+        )
+
+
+def _layout_difference(recorded: dict[str, Any], actual: dict[str, Any]) -> str:
+    """What differs between two sources' state layouts, e.g. ``"state_dim 27 vs 17; torso_height absent vs
+    [0, 1]"``; empty when they agree."""
+    parts = []
+    if recorded["state_dim"] != actual["state_dim"]:
+        parts.append(f"state_dim {recorded['state_dim']} vs {actual['state_dim']}")
+    ours, theirs = recorded["state_layout"], actual["state_layout"]
+    for name in dict.fromkeys([*ours, *theirs]):
+        if ours.get(name) != theirs.get(name):
+            parts.append(f"{name} {ours.get(name, 'absent')} vs {theirs.get(name, 'absent')}")
+    if len(parts) > _SHOWN_DIFFERENCES:
+        parts = [*parts[:_SHOWN_DIFFERENCES], f"{len(parts) - _SHOWN_DIFFERENCES} more"]
+    return "; ".join(parts)

@@ -480,8 +480,12 @@ def recorded_lengths(run_dir: str | Path) -> list[int]:
 def resolve_threshold(config: TrainConfig) -> float:
     """The adaptive threshold T: ``schedule.threshold``, else the frozen one in ``schedule.threshold_file``.
 
+    The file's entry must come from the task and state layout of ``data.path`` (a warning where only the
+    dataset differs; see :func:`~worldmodel.thresholds.check_source`).
+
     Raises:
-        ConfigError: If neither is set, or the file lacks this estimator's anchor.
+        ConfigError: If neither is set, the file lacks this estimator's anchor, or it was calibrated on another
+            task or state layout.
     """
     schedule = config.schedule
     if schedule.threshold is not None:
@@ -491,4 +495,4 @@ def resolve_threshold(config: TrainConfig) -> float:
             "schedule.mode=adaptive needs a threshold T: set schedule.threshold=<value> or "
             "schedule.threshold_file=<thresholds.yaml written by mopo calibrate> (with schedule.anchor=k)"
         )
-    return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor)
+    return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor, config.data.path)
