@@ -1,12 +1,11 @@
 """MuJoCo tasks, a vectorized simulator for rsl-rl, and data collection with PPO.
 
-Importing this package registers the built-in tasks (``make_task("ant")``, ``make_task("anymal")``).
+Tasks are found through the entry-point group ``mopo_wm.tasks`` (``envs.task``); the built-in ones are
+``ant``, ``ant27``, ``anymal`` and ``halfcheetah`` (``make_task("ant")``). Importing this package imports no task.
 """
 
 from __future__ import annotations
 
-from envs import ant as _ant  # noqa: F401  # registers "ant"
-from envs import anymal as _anymal  # noqa: F401  # registers "anymal"
-from envs.task import StateLayout, Task, make_task, register_task, task_names
+from envs.task import StateLayout, Task, describe_tasks, make_task, register_task, task_names
 
-__all__ = ["StateLayout", "Task", "make_task", "register_task", "task_names"]
+__all__ = ["StateLayout", "Task", "describe_tasks", "make_task", "register_task", "task_names"]

@@ -1,35 +1,33 @@
-"""Ant: gymnasium's ``Ant-v5`` (MuJoCo) as a :class:`~envs.task.Task` (the paper's ANT dataset).
+"""Ant: gymnasium's ``Ant-v5`` (MuJoCo) as a :class:`~envs.task.Task` (the paper's ANT dataset), and Ant-27.
 
-The task state is exactly the 105-dim ``Ant-v5`` observation (default arguments), and the policy sees it
-unchanged. Episodes end when the torso height leaves [0.2, 1.0] m or the state is not finite
-(``terminate_when_unhealthy=True``, the v5 default) and time out after 1000 steps of dt = 0.05 s
-(frame_skip 5 x timestep 0.01 s, RK4).
+The ``ant`` task state is exactly the 105-dim ``Ant-v5`` observation (default arguments), and the policy sees
+it unchanged; ``ant27`` is the 27-dim observation without contact forces (:class:`Ant27Task`). Episodes end
+when the torso height leaves [0.2, 1.0] m or the state is not finite (``terminate_when_unhealthy=True``, the v5
+default) and time out after 1000 steps of dt = 0.05 s (frame_skip 5 x timestep 0.01 s, RK4).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
 import torch
 
-from envs.task import StateLayout, Task, register_task
+from envs.task import StateLayout, Task
 
-ANT_LAYOUT = StateLayout.from_sizes(
-    {
-        "torso_height": 1,
-        "torso_orientation": 4,
-        "joint_pos": 8,
-        "torso_lin_vel": 3,
-        "torso_ang_vel": 3,
-        "joint_vel": 8,
-        "contact_forces": 78,
-    }
-)
+ANT27_SIZES = {
+    "torso_height": 1,
+    "torso_orientation": 4,
+    "joint_pos": 8,
+    "torso_lin_vel": 3,
+    "torso_ang_vel": 3,
+    "joint_vel": 8,
+}
+ANT27_LAYOUT = StateLayout.from_sizes(ANT27_SIZES)
+ANT_LAYOUT = StateLayout.from_sizes({**ANT27_SIZES, "contact_forces": 78})
 
 
-@register_task("ant")
 class AntTask(Task):
     """Gymnasium ``Ant-v5`` with its reward and termination as batched torch functions of states.
 
@@ -64,6 +62,7 @@ class AntTask(Task):
       keeps imagined, possibly out-of-range forces on the same scale.
     """
 
+    name = "ant"
     state_dim = ANT_LAYOUT.dim
     action_dim = 8
     layout = ANT_LAYOUT
@@ -79,10 +78,12 @@ class AntTask(Task):
     ctrl_cost_weight = 0.5
     contact_cost_weight = 5e-4
     contact_force_range = (-1.0, 1.0)
+    env_options: ClassVar[dict[str, Any]] = {}
+    """Keyword arguments of ``gymnasium.make`` beyond the time limit (subclasses change the variant)."""
 
     def make_env(self, seed: int | None = None) -> gymnasium.Env:
-        """``gymnasium.make("Ant-v5")`` with its 1000-step time limit; reset once with ``seed`` if given."""
-        env = gymnasium.make(self.env_id, max_episode_steps=self.episode_length)
+        """``gymnasium.make("Ant-v5", **env_options)`` with its 1000-step time limit; reset once with ``seed``."""
+        env = gymnasium.make(self.env_id, max_episode_steps=self.episode_length, **self.env_options)
         if seed is not None:
             env.reset(seed=seed)
             env.action_space.seed(seed)
@@ -91,21 +92,24 @@ class AntTask(Task):
     def reward(
         self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, **extra: Any
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Ant-v5 reward, see the class docstring. Shapes: (N, 105), (N, 8), (N, 105) -> (N,), terms (N,)."""
+        """Ant-v5 reward, see the class docstring. Shapes: (N, D), (N, 8), (N, D) -> (N,), terms (N,)."""
         self.check_batch("state", state, self.state_dim)
         self.check_batch("action", action, self.action_dim)
         self.check_batch("next_state", next_state, self.state_dim)
         layout = self.layout
         x_velocity = 0.5 * (state[:, layout.torso_lin_vel][:, 0] + next_state[:, layout.torso_lin_vel][:, 0])
-        contact = next_state[:, layout.contact_forces].clamp(*self.contact_force_range)
         terms = {
             "forward": self.forward_reward_weight * x_velocity,
             "healthy": self.healthy_reward_weight * self.healthy(next_state).to(next_state.dtype),
             "ctrl": -self.ctrl_cost_weight * action.square().sum(dim=-1),
-            "contact": -self.contact_cost_weight * contact.square().sum(dim=-1),
+            **self.contact_terms(next_state),
         }
-        total = terms["forward"] + terms["healthy"] + terms["ctrl"] + terms["contact"]
-        return total, terms
+        return torch.stack(list(terms.values())).sum(dim=0), terms
+
+    def contact_terms(self, next_state: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``{"contact": -5e-4 * sum(clip(contact_forces)**2)}`` of ``next_state`` (N, D), each (N,)."""
+        contact = next_state[:, self.layout.contact_forces].clamp(*self.contact_force_range)
+        return {"contact": -self.contact_cost_weight * contact.square().sum(dim=-1)}
 
     def healthy(self, state: torch.Tensor) -> torch.Tensor:
         """Gymnasium's ``is_healthy``: qpos and qvel finite and torso z in [0.2, 1.0]. (N, D) -> bool (N,)."""
@@ -121,7 +125,7 @@ class AntTask(Task):
         return ~self.healthy(next_state)
 
     def policy_observation(self, state: torch.Tensor, **extra: Any) -> torch.Tensor:
-        """The Ant policy sees the full state. (N, 105) -> (N, 105)."""
+        """The Ant policy sees the full state. (N, D) -> (N, D)."""
         self.check_batch("state", state, self.state_dim)
         return state
 
@@ -132,11 +136,13 @@ class AntTask(Task):
         the floor is a 40 m plane). ``env`` must have been reset once (gymnasium's order enforcing).
 
         Raises:
-            ValueError: If ``state`` is not a finite (105,) vector.
+            ValueError: If ``state`` is not a finite (D,) vector.
         """
         state = np.asarray(state, dtype=np.float64)
         if state.shape != (self.state_dim,) or not np.isfinite(state).all():
-            raise ValueError(f"ant: set_state needs a finite state of shape ({self.state_dim},), got {state.shape}")
+            raise ValueError(
+                f"{self.name}: set_state needs a finite state of shape ({self.state_dim},), got {state.shape}"
+            )
         layout = self.layout
         qpos = np.concatenate(
             [np.zeros(2), state[layout.torso_height], state[layout.torso_orientation], state[layout.joint_pos]]
@@ -145,5 +151,30 @@ class AntTask(Task):
         env.unwrapped.set_state(qpos, qvel)
 
     def state_from_env(self, env: gymnasium.Env, obs: np.ndarray) -> np.ndarray:
-        """The Ant state is the observation itself. Returns a float64 copy (105,)."""
+        """The Ant state is the observation itself. Returns a float64 copy (D,)."""
         return np.array(obs, dtype=np.float64)
+
+
+class Ant27Task(AntTask):
+    """``Ant-v5`` with the 27-dim observation of the model-based RL literature (MBPO, MOPO): no contact forces.
+
+    State / observation (D = 27): indices 0-26 of :class:`AntTask`'s table (``include_cfrc_ext_in_observation=False``).
+    Action, termination, episode length and the ``forward``, ``healthy`` and ``ctrl`` terms are AntTask's.
+
+    No contact cost, on both sides: gymnasium's Ant-v5 still subtracts ``5e-4 * sum(clip(cfrc_ext)**2)`` when the
+    forces are left out of the observation, and that cannot be computed from this state. The simulator is made
+    with ``contact_cost_weight=0`` so that its reward is exactly the one the imagination computes (up to the
+    forward-velocity approximation) and the reward has no term the state cannot explain. This is also the reward
+    the MBPO/MOPO Ant numbers were obtained with: under mujoco-py 2.x, ``cfrc_ext`` read as zero, so Ant-v2's
+    contact cost was zero.
+    """
+
+    name = "ant27"
+    state_dim = ANT27_LAYOUT.dim
+    layout = ANT27_LAYOUT
+    contact_cost_weight = 0.0
+    env_options: ClassVar[dict[str, Any]] = {"include_cfrc_ext_in_observation": False, "contact_cost_weight": 0.0}
+
+    def contact_terms(self, next_state: torch.Tensor) -> dict[str, torch.Tensor]:
+        """No contact term (class docstring)."""
+        return {}

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from envs.task import StateLayout, Task, register_task
+from envs.task import StateLayout, Task
 
 LEGS = ("LF", "RF", "LH", "RH")
 JOINT_NAMES = tuple(f"{leg}_{joint}" for leg in LEGS for joint in ("HAA", "HFE", "KFE"))
@@ -139,7 +139,6 @@ def reward_terms(
     return {name: weights[name] * value * dt for name, value in values.items()}
 
 
-@register_task("anymal")
 class AnymalTask(Task):
     """ANYmal-D on flat ground tracking a planar velocity command (Isaac Lab's flat ANYmal-D task, in MuJoCo).
 
@@ -164,6 +163,7 @@ class AnymalTask(Task):
     Reward: :func:`reward_terms` (their sum).
     """
 
+    name = "anymal"
     state_dim = ANYMAL_LAYOUT.dim
     action_dim = 12
     layout = ANYMAL_LAYOUT

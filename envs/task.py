@@ -3,16 +3,19 @@
 A task is the single home of everything that must agree between the simulator and the imagination
 (shared/DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
 policy observation built from a state, and how to put a simulator into a state taken from data. Adding a
-new MuJoCo task is one new module that subclasses :class:`Task` and registers it by name::
+new MuJoCo task is one module with a :class:`Task` subclass, declared by name in the entry-point group
+``mopo_wm.tasks`` of any installed distribution (this project's built-in tasks are declared the same way)::
 
-    @register_task("hopper")
-    class HopperTask(Task): ...
+    [project.entry-points."mopo_wm.tasks"]
+    hopper = "my_package.hopper:HopperTask"
 
-and an import of that module in ``envs/__init__.py``.
+Entry points are loaded lazily: :func:`task_names` lists them without importing any task module, and
+:func:`make_task` imports only the one asked for. Tasks defined at run time (tests) use :func:`register_task`.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +25,8 @@ import gymnasium
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
+
+from envs.vec_env import GymVecEnv
 
 
 @dataclass(frozen=True)
@@ -132,8 +137,6 @@ class Task(ABC):
         """``num_envs`` simulators behind rsl-rl's ``VecEnv`` (default: a :class:`~envs.vec_env.GymVecEnv`, a Python
         loop over :meth:`make_env`; tasks with a batched simulator override this). ``num_threads`` is a hint for
         simulators that step in parallel threads; the default ignores it."""
-        from envs.vec_env import GymVecEnv  # envs.vec_env imports this module
-
         return GymVecEnv(self, num_envs, seed=seed, device=device)
 
     # Per-env context: quantities the reward or the policy observation need that are not in the state (commands,
@@ -195,38 +198,137 @@ class Task(ABC):
             raise ValueError(f"{self.name}: {name} must have shape (N, {width}), got {tuple(tensor.shape)}")
 
 
-_REGISTRY: dict[str, type[Task]] = {}
+ENTRY_POINT_GROUP = "mopo_wm.tasks"
+"""The entry-point group that declares tasks: ``name = "module:TaskClass"``."""
+
 TaskType = TypeVar("TaskType", bound=type[Task])
+_REGISTERED: dict[str, type[Task]] = {}
+"""Tasks registered at run time with :func:`register_task`."""
+_LOADED: dict[str, type[Task]] = {}
+"""Entry-point tasks already imported, by name."""
+
+
+class TaskPluginError(ValueError):
+    """A task's entry point could not be loaded or does not name a :class:`Task` subclass of that name."""
+
+
+def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    """Name -> entry point of the group ``mopo_wm.tasks`` (nothing is imported).
+
+    Raises:
+        TaskPluginError: If two installed distributions declare one name for different classes.
+    """
+    points: dict[str, importlib.metadata.EntryPoint] = {}
+    for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if point.name in points and points[point.name].value != point.value:
+            raise TaskPluginError(
+                f"task entry point {point.name!r} (group {ENTRY_POINT_GROUP!r}) is declared twice, as "
+                f"{points[point.name].value!r} and {point.value!r}; uninstall or rename one of the plug-ins"
+            )
+        points[point.name] = point
+    return points
 
 
 def register_task(name: str) -> Callable[[TaskType], TaskType]:
-    """Class decorator that registers a :class:`Task` subclass under ``name`` (and sets ``cls.name``).
+    """Class decorator that registers a :class:`Task` subclass under ``name`` at run time (and sets ``cls.name``).
+
+    Installed tasks are declared as entry points instead (module docstring); this is for tasks defined in a
+    running program, such as tests.
 
     Raises:
-        ValueError: If ``name`` is already taken by another class.
+        ValueError: If ``name`` is already taken by another class or by another class's entry point.
     """
 
     def decorate(cls: TaskType) -> TaskType:
-        if name in _REGISTRY and _REGISTRY[name] is not cls:
-            raise ValueError(f"task name {name!r} is already registered by {_REGISTRY[name].__qualname__}")
+        if name in _REGISTERED and _REGISTERED[name] is not cls:
+            raise ValueError(f"task name {name!r} is already registered by {_REGISTERED[name].__qualname__}")
+        points = _entry_points()
+        if name in points and points[name].value == f"{cls.__module__}:{cls.__qualname__}":
+            cls.name = name  # the class its own entry point names: the entry point already registers it
+            return cls
+        if name in points:
+            raise ValueError(
+                f"task name {name!r} is already registered by the entry point {points[name].value!r} "
+                f"(group {ENTRY_POINT_GROUP!r}); pick another name"
+            )
         cls.name = name
-        _REGISTRY[name] = cls
+        _REGISTERED[name] = cls
         return cls
 
     return decorate
 
 
-def make_task(name: str) -> Task:
-    """A new instance of the task registered as ``name``.
+def _load(point: importlib.metadata.EntryPoint) -> type[Task]:
+    """Imports the task class of ``point`` once and checks that it is a :class:`Task` subclass of that name.
+
+    Raises:
+        TaskPluginError: One line naming the entry point and what went wrong.
+    """
+    if point.name in _LOADED:
+        return _LOADED[point.name]
+    where = f"task entry point {point.name!r} = {point.value!r} (group {ENTRY_POINT_GROUP!r})"
+    try:
+        cls = point.load()
+    except Exception as error:  # any import-time failure of a plug-in becomes one line naming it
+        raise TaskPluginError(f"{where} failed to load: {type(error).__name__}: {error}") from error
+    if not (isinstance(cls, type) and issubclass(cls, Task)):
+        raise TaskPluginError(f"{where} must name a subclass of envs.task.Task, got {cls!r}")
+    if getattr(cls, "name", None) != point.name:
+        raise TaskPluginError(
+            f"{where}: the class's name attribute is {getattr(cls, 'name', None)!r}; set name = {point.name!r}"
+        )
+    _LOADED[point.name] = cls
+    return cls
+
+
+def task_class(name: str) -> type[Task]:
+    """The :class:`Task` subclass of ``name`` (imports its module if it is an entry point not loaded yet).
 
     Raises:
         ValueError: If no task has that name; the message lists the known names.
+        TaskPluginError: If its entry point fails to load.
     """
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown task {name!r}; known tasks are {task_names()} (register one with @register_task)")
-    return _REGISTRY[name]()
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    points = _entry_points()
+    if name not in points:
+        raise ValueError(
+            f"unknown task {name!r}; known tasks are {task_names()} (declare one in the entry-point group "
+            f"{ENTRY_POINT_GROUP!r} and reinstall, or register one with @register_task)"
+        )
+    return _load(points[name])
+
+
+def make_task(name: str) -> Task:
+    """A new instance of the task named ``name`` (see :func:`task_class` for the errors)."""
+    return task_class(name)()
 
 
 def task_names() -> list[str]:
-    """Names of all registered tasks, sorted."""
-    return sorted(_REGISTRY)
+    """Names of all tasks, entry points and run-time registrations, sorted (no task module is imported)."""
+    return sorted(set(_entry_points()) | set(_REGISTERED))
+
+
+def describe_tasks() -> list[dict[str, Any]]:
+    """One row per task, sorted by name, for listing (``mopo tasks``); loads every task class.
+
+    Returns:
+        Dicts with ``name``, ``class_path`` (``module:QualName``), ``state_dim``, ``action_dim`` and ``source``
+        (``"entry point"`` or ``"registered"``).
+
+    Raises:
+        TaskPluginError: If an entry point fails to load.
+    """
+    rows = []
+    for name in task_names():
+        cls = task_class(name)
+        rows.append(
+            {
+                "name": name,
+                "class_path": f"{cls.__module__}:{cls.__qualname__}",
+                "state_dim": int(cls.state_dim),
+                "action_dim": int(cls.action_dim),
+                "source": "registered" if name in _REGISTERED else "entry point",
+            }
+        )
+    return rows

@@ -20,13 +20,15 @@ Episode semantics (documented once, here):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from envs.task import Task
+if TYPE_CHECKING:  # envs.task builds its default vectorized env from this module, so no runtime import back
+    from envs.task import Task
 
 
 @dataclass(frozen=True)

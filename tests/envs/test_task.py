@@ -2,8 +2,10 @@ from __future__ import annotations
 
 import pytest
 
-from envs import StateLayout, Task, make_task, register_task, task_names
-from envs.ant import AntTask
+import envs.task
+from envs import StateLayout, Task, describe_tasks, make_task, register_task, task_names
+from envs.ant import Ant27Task, AntTask
+from envs.halfcheetah import HalfCheetahTask
 
 
 def test_layout_attribute_access_and_ranges() -> None:
@@ -39,3 +41,42 @@ def test_register_task_refuses_a_taken_name() -> None:
             pass
 
     assert issubclass(AntTask, Task)
+
+
+def test_register_task_accepts_the_class_its_own_entry_point_names() -> None:
+    assert register_task("ant")(AntTask) is AntTask and AntTask.name == "ant"
+
+
+def test_a_run_time_task_is_registered_listed_and_described(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(envs.task, "_REGISTERED", {})  # a fresh run-time registry, dropped after the test
+
+    @register_task("cheetah_copy")
+    class CheetahCopy(HalfCheetahTask):
+        pass
+
+    assert CheetahCopy.name == "cheetah_copy" and "cheetah_copy" in task_names()
+    assert isinstance(make_task("cheetah_copy"), CheetahCopy)
+    rows = {row["name"]: row for row in describe_tasks()}
+    assert rows["cheetah_copy"]["source"] == "registered"
+    assert rows["cheetah_copy"]["class_path"].endswith(
+        ":test_a_run_time_task_is_registered_listed_and_described.<locals>.CheetahCopy"
+    )
+
+
+def test_builtin_tasks_are_entry_points_with_their_dims() -> None:
+    rows = {row["name"]: row for row in describe_tasks()}
+    expected = {
+        "ant": ("envs.ant:AntTask", 105, 8),
+        "ant27": ("envs.ant:Ant27Task", 27, 8),
+        "anymal": ("envs.anymal:AnymalTask", 45, 12),
+        "halfcheetah": ("envs.halfcheetah:HalfCheetahTask", 18, 6),
+    }
+    for name, (class_path, state_dim, action_dim) in expected.items():
+        assert rows[name] == {
+            "name": name,
+            "class_path": class_path,
+            "state_dim": state_dim,
+            "action_dim": action_dim,
+            "source": "entry point",
+        }
+    assert isinstance(make_task("ant27"), Ant27Task)
