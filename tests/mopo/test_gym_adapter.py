@@ -36,15 +36,18 @@ def test_vector_env_api_same_step(make_env, identity_world_model) -> None:
     env.action_space.seed(0)
     for _ in range(3):
         obs, rewards, terminations, truncations, infos = env.step(env.action_space.sample())
-        assert obs in env.observation_space and rewards.shape == (4,) and rewards.dtype == np.float32
+        assert obs in env.observation_space and rewards.shape == (4,) and rewards.dtype == np.float64
         assert terminations.dtype == truncations.dtype == np.bool_ and np.isfinite(rewards).all()
-        assert infos["uncertainty"].shape == (4,) and infos["_uncertainty"].all()
         done = terminations | truncations
+        if not done.all():  # the top-level infos of a finished env are its reset info, {}
+            assert infos["uncertainty"].shape == (4,) and infos["_uncertainty"].tolist() == (~done).tolist()
         if done.any():
-            assert np.array_equal(infos["_final_obs"], done)
+            assert np.array_equal(infos["_final_obs"], done) and np.array_equal(infos["_final_info"], done)
             assert all((o is None) != d for o, d in zip(infos["final_obs"], done, strict=True))
+            assert infos["final_info"]["_uncertainty"].tolist() == done.tolist()
     assert truncations.all() and not terminations.any() and infos["_final_obs"].all()  # time-out at horizon 3
-    with pytest.raises(ValueError, match="no options"):
+    assert "uncertainty" not in infos  # every env reset: no top-level step info, as SyncVectorEnv
+    with pytest.raises(ValueError, match="only the option reset_mask"):
         env.reset(options={"env_ids": [0]})
 
 
@@ -57,13 +60,12 @@ def test_next_step_autoreset(make_env, identity_world_model) -> None:
     np.testing.assert_allclose(obs, start, atol=1e-5)  # terminal observation (the identity model stays put)
     starts = env.env.start_row.clone()
     obs, rewards, terminations, truncations, infos = env.step(np.zeros((4, 8), dtype=np.float32))
-    assert not (rewards.any() or terminations.any() or truncations.any() or infos["_raw_reward"].any())
+    assert not (rewards.any() or terminations.any() or truncations.any())
+    assert infos == {}  # every env only restarted: their reset infos are {}, as SyncVectorEnv's
     np.testing.assert_array_equal(obs, env.env.state.numpy())  # the new start, not stepped
     assert (env.env.start_row == starts).all() and (env.env.episode_length_buf == 0).all()
     _, rewards, *_ = env.step(np.zeros((4, 8), dtype=np.float32))
     assert (rewards != 0).all()
-    with pytest.raises(ValueError, match="NEXT_STEP or SAME_STEP"):
-        ImaginationVectorEnv(env.env, AutoresetMode.DISABLED)
 
 
 def test_gymnasium_vector_wrappers_run(make_env, world_model) -> None:
@@ -86,5 +88,13 @@ def test_single_env_view_passes_check_env(make_env, identity_world_model) -> Non
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any gymnasium checker warning fails the test
         check_env(env, skip_render_check=True)
+    start, _ = env.reset(seed=2)
+    for _ in range(20):  # horizon 20: the last step times out
+        obs, reward, terminated, truncated, info = env.step(np.zeros(8, dtype=np.float32))
+    assert truncated and not terminated and isinstance(reward, float)
+    assert set(info) == {"raw_reward", "penalty", "uncertainty"} and info["uncertainty"].dtype == np.float32
+    np.testing.assert_allclose(obs, start, atol=1e-5)  # the terminal observation (identity model), not a new start
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(8, dtype=np.float32))
     with pytest.raises(ValueError, match="num_envs=1"):
         ImaginationSingleEnv(make_env(num_envs=2))
