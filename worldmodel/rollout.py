@@ -5,7 +5,8 @@ A window holds ``history + forecast`` rows of one segment (worldmodel/data.py). 
 which predicts ``s_history``; forecast step ``i = 1, 2, ...`` predicts ``s_{history + i - 1}`` from the
 model's own previous prediction (:meth:`WorldModel.feedback_state`) and the data action. After each step a
 :class:`~worldmodel.horizon` schedule decides whether to go on (paper, Sec. "Adaptive Rollout Truncation"):
-when it says stop, no further step is computed, so a truncated rollout really costs less.
+when it says stop, no further step is computed, so a truncated rollout really costs less. In data-parallel
+training the decision reads the uncertainty of the global minibatch, all-reduced, so every process stops alike.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def autoregressive_rollout(
     schedule: HorizonSchedule | None = None,
     on_step: StepCallback | None = None,
     record_uncertainty: bool = False,
+    reduce_batch_mean: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> RolloutStats:
     """Rolls the model out over a batch of windows.
 
@@ -61,6 +63,9 @@ def autoregressive_rollout(
         on_step: Receives ``(i, prediction, target_row)`` after each executed step.
         record_uncertainty: Also return the batch-mean epistemic uncertainty of every executed step (kept on
             the device and read once at the end).
+        reduce_batch_mean: Data-parallel training: turns this process's batch-mean uncertainty (a scalar, or the
+            recorded steps (H,)) into the mean over the global minibatch, so every process takes the same
+            truncation decision and records the same values (:meth:`~worldmodel.minibatch.Minibatch.global_mean`).
 
     Returns:
         The executed length and, where recorded, the uncertainty per step.
@@ -80,6 +85,8 @@ def autoregressive_rollout(
         uncertainty = batch_uncertainty(epistemic(prediction)).detach() if wanted or record_uncertainty else None
         if record_uncertainty:
             recorded.append(uncertainty)
+        if wanted and reduce_batch_mean is not None:
+            uncertainty = reduce_batch_mean(uncertainty)
         if step == max_steps or (
             schedule is not None and schedule.should_stop(step, float(uncertainty) if wanted else None)
         ):
@@ -87,5 +94,6 @@ def autoregressive_rollout(
         next_input = model.feedback_state(prediction)
         prediction, hidden = model.step(hidden, next_input, actions[:, target_row])
     if recorded:
-        stats.batch_uncertainty = torch.stack(recorded).tolist()
+        steps = torch.stack(recorded)
+        stats.batch_uncertainty = (steps if reduce_batch_mean is None else reduce_batch_mean(steps)).tolist()
     return stats

@@ -30,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from worldmodel import distributed
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
 from worldmodel.config import ConfigError, changed_keys, to_dict
 from worldmodel.data import DataConfig, WindowData, load_splits
@@ -44,7 +45,8 @@ from worldmodel.io import (
     seed_everything,
 )
 from worldmodel.metrics import MetricLogger, drop_rows_after, read_jsonl
-from worldmodel.model import ModelConfig, Prediction, WorldModel, auxiliary_losses, state_loss
+from worldmodel.minibatch import Minibatch, draw_minibatch
+from worldmodel.model import ModelConfig, Prediction, WorldModel
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.thresholds import estimator_key, lookup_threshold
 
@@ -140,15 +142,28 @@ class Trainer:
 
     Args:
         config: The run config.
-        progress: Optional callback receiving each iteration's summary (the CLI draws a progress bar).
+        progress: Optional callback receiving each iteration's summary (the CLI draws a progress bar); called on
+            rank 0 only when ``torchrun`` runs several processes.
+
+    Under ``torchrun`` the processes train one model on the split global minibatch (:mod:`worldmodel.distributed`);
+    rank 0 alone validates and writes the checkpoint, metrics, TensorBoard events and calibration.
+
+    Raises:
+        ConfigError: If the global minibatch has fewer rows than there are processes.
     """
 
     def __init__(self, config: TrainConfig, progress: ProgressCallback | None = None) -> None:
         self.config = config
-        self.progress = progress
         if config.torch_threads > 0:
             torch.set_num_threads(config.torch_threads)
-        self.device = resolve_device(config.device)
+        self.device = distributed.local_device(resolve_device(config.device))
+        distributed.init(self.device)
+        self.progress = progress if distributed.is_main() else None
+        if config.optim.batch_size < distributed.world_size():
+            raise ConfigError(
+                f"optim.batch_size={config.optim.batch_size} is split across {distributed.world_size()} processes; "
+                "raise it to at least the number of processes"
+            )
         self.generator = seed_everything(config.seed)
         self.dataset, self.normalizer, self.train_windows, self.val_windows = load_splits(config.data, self.device)
         meta = self.dataset.meta
@@ -157,6 +172,7 @@ class Trainer:
         ).to(self.device)
         self.model.fix_dims(self.normalizer.constant_state_dims)
         self.informative_dims = ~self.model.fixed_dims
+        distributed.decorrelate_rng(config.seed, 0)
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
         )
@@ -188,27 +204,14 @@ class Trainer:
     # one iteration
 
     def _minibatch_loss(
-        self, windows: WindowData, ids: np.ndarray, schedule: HorizonSchedule, bootstrap: bool, record: bool
+        self, windows: WindowData, minibatch: Minibatch, schedule: HorizonSchedule, record: bool
     ) -> tuple[dict[str, torch.Tensor], int, list[float]]:
-        batch = windows.batch(ids)
-        weights = None
-        if bootstrap:
-            weights = self.bootstrap_counts[:, torch.as_tensor(ids, device=self.device)]
+        batch = windows.batch(minibatch.ids)
         terms: dict[str, list[torch.Tensor]] = {}
-        loss_config = self.config.loss
 
         def on_step(step: int, prediction: Prediction, target_row: int) -> None:
-            target = batch.states[:, target_row]
-            step_terms = {"state": state_loss(prediction, target, loss_config.state, weights, self.informative_dims)}
-            step_terms.update(
-                auxiliary_losses(
-                    prediction,
-                    None if batch.terminated is None else batch.terminated[:, target_row],
-                    None if batch.contacts is None else batch.contacts[:, target_row],
-                    weights,
-                )
-            )
-            for name, value in step_terms.items():
+            losses = minibatch.step_losses(prediction, batch, target_row, self.config.loss.state, self.informative_dims)
+            for name, value in losses.items():
                 terms.setdefault(name, []).append(value)
 
         stats = autoregressive_rollout(
@@ -220,6 +223,7 @@ class Trainer:
             schedule=schedule,
             on_step=on_step,
             record_uncertainty=record,
+            reduce_batch_mean=minibatch.global_mean,
         )
         losses = {name: torch.stack(values).mean() for name, values in terms.items()}
         return losses, stats.executed_steps, stats.batch_uncertainty
@@ -244,12 +248,14 @@ class Trainer:
         history = self.config.data.history
         batch_size = self.config.optim.batch_size
         flops = 0.0
+        counts = self.bootstrap_counts if plan.bootstrap else None
         for _ in range(self.config.optim.minibatches_per_iteration):
-            ids = torch.randint(0, self.train_windows.num_windows, (batch_size,), generator=self.generator).numpy()
-            losses, steps, uncertainty = self._minibatch_loss(self.train_windows, ids, horizon, plan.bootstrap, record)
+            minibatch = draw_minibatch(self.generator, self.train_windows.num_windows, batch_size, counts)
+            losses, steps, uncertainty = self._minibatch_loss(self.train_windows, minibatch, horizon, record)
             total = sum(self._loss_weight(name) * value for name, value in losses.items())
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
+            distributed.all_reduce_gradients(self.model.parameters())  # each shard's loss is its part of the sum
             if self.config.optim.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip)
             self.optimizer.step()
@@ -270,7 +276,8 @@ class Trainer:
         if plan.phase == "warmup_full":
             self.warmup_uncertainty.append(mean_uncertainty.tolist())
         self.iteration += 1
-        metrics = {f"world_model/loss_{name}": float(value) / count for name, value in loss_sums.items()}
+        summed = distributed.all_reduce_sum(torch.stack(list(loss_sums.values()))).tolist()  # adds the shards' parts
+        metrics = {f"world_model/loss_{name}": value / count for name, value in zip(loss_sums, summed, strict=True)}
         metrics.update(
             {
                 "world_model/rollout_length": rollout_length,
@@ -284,7 +291,7 @@ class Trainer:
                 metrics[f"world_model/train_epistemic/step_{step + 1:02d}"] = mean_uncertainty[step]
         last = self.iteration == self.schedule.total_iterations
         if self.iteration % self.config.log.eval_interval == 0 or last:
-            metrics.update(self.validate())
+            metrics.update(distributed.run_on_main(self.validate))
         self.elapsed_seconds += time.perf_counter() - start
         metrics["world_model/wall_time_s"] = self.elapsed_seconds
         return metrics
@@ -314,14 +321,20 @@ class Trainer:
 
     def fit(self) -> dict[str, float]:
         """Trains until the schedule's last iteration, resuming where a checkpoint left off."""
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        main = distributed.is_main()
+        if main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
         metrics: dict[str, float] = {}
         total = self.schedule.total_iterations
-        with MetricLogger.to_folder(self.run_dir, tensorboard=self.config.log.tensorboard) as logger:
+        tensorboard = self.config.log.tensorboard
+        # Other ranks log to no writer: rank 0 alone writes the run folder.
+        logger = MetricLogger.to_folder(self.run_dir, tensorboard=tensorboard) if main else MetricLogger([])
+        with logger:
             while self.iteration < total:
                 metrics = self.train_iteration()
                 logger.log(self.iteration, metrics)
-                if self.iteration % self.config.log.checkpoint_interval == 0 or self.iteration == total:
+                due = self.iteration % self.config.log.checkpoint_interval == 0 or self.iteration == total
+                if due and main:
                     self.save_checkpoint(self.run_dir / "checkpoint.pt")
                 if self.progress is not None:
                     self.progress(
@@ -332,7 +345,8 @@ class Trainer:
                             **metrics,
                         }
                     )
-        self.write_calibration()
+        if main:
+            self.write_calibration()
         return metrics
 
     def calibration(self) -> dict[str, float]:
@@ -422,7 +436,8 @@ class Trainer:
                 "restore it or start a new run_dir"
             )
         self.load_state_dict(state, str(path))
-        drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
+        if distributed.is_main():
+            drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
         return True
 
     def load_state_dict(self, state: dict[str, Any], where: str = "checkpoint") -> None:
@@ -435,6 +450,7 @@ class Trainer:
         torch.set_rng_state(state["rng"]["torch"])
         if state["rng"]["cuda"] is not None and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+        distributed.decorrelate_rng(self.config.seed, self.iteration)
         counters = state["counters"]
         self.cumulative_rollout_steps = counters["cumulative_rollout_steps"]
         self.cumulative_flops = counters["cumulative_flops"]
