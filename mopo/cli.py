@@ -6,6 +6,7 @@ Examples::
     mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=runs/collect/ant_quick/dataset
     mopo eval-wm runs=[runs/wm/ant_adaptive_quick,runs/wm/ant_fixed32_quick] out=runs/eval
     mopo calibrate --config configs/ant/calibrate_quick.yaml
+    mopo compare --config configs/ant/compare_quick.yaml seeds=1
     mopo train-policy --config configs/ant/mopo_quick.yaml lambda=1.0
     mopo evaluate policy=runs/mopo/ant_quick
     mopo sweep --config configs/ant/sweep_quick.yaml lambdas=[0,1,5] seeds=1
@@ -15,8 +16,13 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
+import math
+import os
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,37 +31,117 @@ from tqdm import tqdm
 
 from worldmodel.config import ConfigError, load_config
 
+PROGRESS_SECONDS = "MOPO_PROGRESS_SECONDS"
+"""Environment variable: seconds between plain progress lines when stderr is not a terminal (default 10)."""
 
-def _progress_bar(total: int, description: str, fields: Callable[[dict[str, Any]], dict[str, Any]]):
-    """A tqdm bar fed by a library progress callback (library code never prints)."""
-    bar = tqdm(total=total, desc=description, unit="it", dynamic_ncols=True)
+# Progress fields shown after the iteration, in this order: (key, format); a missing or non-finite value is left out.
+_FIELDS = (
+    ("status", "{}"),
+    ("mean_return", "return {:.1f}"),
+    ("transitions_per_second", "{:,.0f} tr/s"),
+    ("world_model/rollout_length", "rollout length {:.1f}"),
+    ("world_model/val_rmse_mean", "val RMSE {:.3f}"),
+    ("imagination/episode_return", "imagined return {:.1f}"),
+    ("sim/return", "sim return {:.1f}"),
+)
 
-    def update(info: dict[str, Any]) -> None:
-        bar.n = int(info.get("iteration", bar.n))
-        bar.set_postfix(fields(info), refresh=False)
-        bar.refresh()
 
-    return bar, update
+def _elapsed(seconds: float) -> str:
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
+
+
+def _scope(info: dict[str, Any]) -> str | None:
+    """``cell 2/6 (wm_fixed32_quick, seed 1)`` from a cell update of ``mopo sweep`` or ``mopo compare``."""
+    if "cell" not in info:
+        return None
+    tags = [str(info["variant"])] if "variant" in info else []
+    tags += [f"λ {info['lambda']:g}"] if "lambda" in info else []
+    tags += [f"seed {info['seed']}"] if "seed" in info else []
+    return f"cell {info['cell'] + 1}/{info['cells']}" + (f" ({', '.join(tags)})" if tags else "")
+
+
+class Progress:
+    """The progress display of every command, fed by library progress callbacks (library code never prints).
+
+    In a terminal it is a tqdm bar. Without one (a pipe, a log file, CI) it writes plain lines to stderr: one when
+    the stage, the cell or the training phase changes, otherwise at most one every ``MOPO_PROGRESS_SECONDS``
+    (10 s), e.g. ``pipeline collect: iteration 10/66, return 3.2, 1,700 tr/s, 00:12 elapsed``.
+
+    Args:
+        command: The command's name, the start of every line.
+    """
+
+    def __init__(self, command: str) -> None:
+        self.command = command
+        self.start = time.monotonic()
+        try:
+            self.interval = float(os.environ.get(PROGRESS_SECONDS, "10"))
+        except ValueError as error:
+            raise ConfigError(f"{PROGRESS_SECONDS} must be a number of seconds, e.g. 10 or 0 (every update)") from error
+        self.bar = tqdm(desc=command, unit="it", dynamic_ncols=True) if sys.stderr.isatty() else None
+        self.stage: str | None = None
+        self.scope: str | None = None
+        self.label: str | None = None
+        self.last_line = -float("inf")
+        self.pending: str | None = None
+
+    def update(self, info: Any, stage: str | None = None) -> None:
+        """Shows one update: a progress dict or dataclass instance (``iteration``, ``total``/``iterations``,
+        ``phase``, the cell keys of a sweep or comparison, and the metrics in ``_FIELDS``); ``stage`` names a
+        pipeline stage."""
+        info = info if isinstance(info, dict) else dataclasses.asdict(info)
+        if stage != self.stage:
+            self.stage, self.scope = stage, None
+        self.scope = _scope(info) or self.scope
+        label = " ".join(part for part in (self.command, stage, self.scope, info.get("phase")) if part)
+        done, total = info.get("iteration"), info.get("total", info.get("iterations"))
+        parts = [f"iteration {done}/{total}"] if done is not None and total is not None else []
+        for key, fmt in _FIELDS:
+            value = info.get(key)
+            if isinstance(value, str) or (isinstance(value, int | float) and math.isfinite(value)):
+                parts.append(fmt.format(value))
+        if self.bar is not None:
+            self.bar.set_description_str(label, refresh=False)
+            if total is not None:
+                self.bar.total = total
+            if done is not None:
+                self.bar.n = done
+            self.bar.set_postfix_str(", ".join(parts), refresh=False)
+            self.bar.refresh()
+            return
+        now = time.monotonic()
+        line = f"{label}: " + ", ".join([*parts, f"{_elapsed(now - self.start)} elapsed"])
+        if label != self.label or now - self.last_line >= self.interval:
+            print(line, file=sys.stderr, flush=True)
+            self.label, self.last_line, self.pending = label, now, None
+        else:
+            self.pending = line
+
+    def note(self, text: str) -> None:
+        """A message between updates (e.g. that a run resumes)."""
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.pending is not None:
+            print(self.pending, file=sys.stderr, flush=True)
 
 
 def _run_collect(args: argparse.Namespace) -> int:
-    from envs.collect import CollectConfig, CollectProgress, collect
+    from envs.collect import CollectConfig, collect
 
     config = load_config(CollectConfig, args.config, args.overrides)
-    total = config.iterations * config.num_envs * config.num_steps_per_env
-    bar = tqdm(total=total, desc="collect", unit="tr", unit_scale=True, dynamic_ncols=True)
-
-    def update(info: CollectProgress) -> None:
-        bar.set_postfix(
-            it=f"{info.iteration}/{info.iterations}",
-            ret=f"{info.mean_return:.1f}",
-            tps=f"{info.transitions_per_second:.0f}",
-            refresh=False,
-        )
-        bar.update(info.transitions - bar.n)
-
-    with bar:
-        summary = collect(config, progress=update)
+    with Progress("collect") as progress:
+        summary = collect(config, progress=progress.update)
     from worldmodel.dataset import TrajectoryDataset
 
     summary["dataset_summary"] = TrajectoryDataset.open(summary["dataset"]).summary()
@@ -64,27 +150,31 @@ def _run_collect(args: argparse.Namespace) -> int:
 
 
 def _run_train_wm(args: argparse.Namespace) -> int:
+    from worldmodel import distributed
     from worldmodel.trainer import TrainConfig, Trainer
 
     config = load_config(TrainConfig, args.config, args.overrides)
-    bar, update = _progress_bar(
-        1,
-        "train-wm",
-        lambda info: {
-            "phase": info.get("phase"),
-            "h": f"{info.get('world_model/rollout_length', 0.0):.1f}",
-            "val_rmse": f"{info.get('world_model/val_rmse_mean', float('nan')):.3f}",
-        },
-    )
-    trainer = Trainer(config, progress=update)
-    bar.total = trainer.schedule.total_iterations
-    resumed = trainer.resume_if_possible()
-    if resumed:
-        bar.write(f"resuming {config.run_dir} at iteration {trainer.iteration}")
-    with bar:
+    # Under torchrun every rank runs this; only rank 0 shows progress and prints the summary.
+    main = distributed.is_main()
+    with Progress("train-wm") if main else contextlib.nullcontext() as progress:
+        trainer = Trainer(config, progress=progress.update if main else None)
+        if trainer.resume_if_possible() and main:
+            progress.note(f"resuming {config.run_dir} at iteration {trainer.iteration}")
         metrics = trainer.fit()
-    keys = ("world_model/val_rmse_mean", "world_model/cumulative_rollout_steps", "world_model/wall_time_s")
-    print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
+    if main:
+        keys = ("world_model/val_rmse_mean", "world_model/cumulative_rollout_steps", "world_model/wall_time_s")
+        print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
+    return 0
+
+
+def _run_tasks(args: argparse.Namespace) -> int:
+    from envs.task import describe_tasks
+
+    for task in describe_tasks():
+        print(
+            f"{task['name']:<14} state {task['state_dim']:>3}  action {task['action_dim']:>3}  "
+            f"{task['class_path']}  ({task['source']})"
+        )
     return 0
 
 
@@ -108,11 +198,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from worldmodel.calibrate import CalibrateConfig, calibrate
 
     config = load_config(CalibrateConfig, args.config, args.overrides)
-    bar, update = _progress_bar(
-        1, "calibrate", lambda info: {"phase": info.get("phase"), "seed_iteration": info.get("iteration")}
-    )
-    with bar:
-        entry = calibrate(config, progress=update)
+    with Progress("calibrate") as progress:
+        entry = calibrate(config, progress=progress.update)
     print(json.dumps({"output": config.output, "thresholds": entry["thresholds"]}, indent=2))
     return 0
 
@@ -121,16 +208,8 @@ def _run_train_policy(args: argparse.Namespace) -> int:
     from mopo.train import load_mopo_config, train_policy
 
     config = load_mopo_config(args.config, args.overrides)
-    bar, update = _progress_bar(
-        config.iterations,
-        "train-policy",
-        lambda info: {
-            "imagined": f"{info.get('imagination/episode_return', float('nan')):.1f}",
-            "sim": f"{info.get('sim/return', float('nan')):.1f}",
-        },
-    )
-    with bar:
-        summary = train_policy(config, progress=update)
+    with Progress("train-policy") as progress:
+        summary = train_policy(config, progress=progress.update)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -148,19 +227,8 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from mopo.sweep import load_sweep_config, run_sweep
 
     sweep, cell = load_sweep_config(args.config, args.overrides)
-    total = len(sweep.lambdas) * sweep.seeds
-    bar = tqdm(total=total, desc="sweep", unit="cell", dynamic_ncols=True)
-
-    def update(info: dict[str, Any]) -> None:
-        if "cell" in info:
-            bar.n = info["cell"]
-            bar.set_postfix({"lambda": info["lambda"], "seed": info["seed"]}, refresh=True)
-        elif "iteration" in info:
-            bar.set_postfix_str(f"it {info['iteration']}/{info['total']}", refresh=True)
-
-    with bar:
-        result = run_sweep(sweep, cell, progress=update)
-        bar.n = total
+    with Progress("sweep") as progress:
+        result = run_sweep(sweep, cell, progress=progress.update)
     print(Path(result["report"]["table"]).read_text())
     print(json.dumps(result["report"], indent=2))
     return 0
@@ -170,17 +238,22 @@ def _run_pipeline(args: argparse.Namespace) -> int:
     from mopo.pipeline import PipelineConfig, run_pipeline
 
     config = load_config(PipelineConfig, args.config, args.overrides)
-    bar = tqdm(desc="pipeline", dynamic_ncols=True, bar_format="{desc}: {postfix} [{elapsed}]")
-
-    def update(stage: str, info: dict[str, Any]) -> None:
-        shown = {key: info[key] for key in ("iteration", "iterations", "total", "cell", "lambda") if key in info}
-        bar.set_description_str(f"pipeline [{stage}]")
-        bar.set_postfix(shown, refresh=True)
-
-    with bar:
-        summary = run_pipeline(config, progress=update)
+    with Progress("pipeline") as progress:
+        summary = run_pipeline(config, progress=lambda stage, info: progress.update(info, stage))
     print(Path(summary["report"]).read_text())
     print(json.dumps({"report": summary["report"], "timings": summary["timings"]}, indent=2))
+    return 0
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from mopo.compare import CompareConfig, run_compare
+
+    config = load_config(CompareConfig, args.config, args.overrides)
+    with Progress("compare") as progress:
+        result = run_compare(config, progress=progress.update)
+    print(result["table"])
+    print(result["verdict"])
+    print(json.dumps(result["files"], indent=2))
     return 0
 
 
@@ -195,11 +268,13 @@ def _run_film(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
+    "tasks": ("the registered tasks (built-in and from the mopo_wm.tasks entry points)", _run_tasks),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
     "calibrate": ("anchor@k thresholds from warm-up runs, written to a frozen-thresholds YAML", _run_calibrate),
     "train-policy": ("MOPO-PPO: rsl-rl PPO in the world model on r - lambda * u", _run_train_policy),
     "evaluate": ("a policy in MuJoCo and in imagination from the same held-out starts", _run_evaluate),
+    "compare": ("world-model variants x seeds: RMSE, compute to the fixed-32 accuracy, figures, verdict", _run_compare),
     "sweep": ("lambda x seed grid of train-policy + evaluate, resumable, with tables and plots", _run_sweep),
     "pipeline": ("collect -> world model -> lambda sweep -> evaluation -> report, resumable", _run_pipeline),
     "film": ("a world model's open-loop rollout rendered as ANYmal-D poses against the truth (PNG strip)", _run_film),

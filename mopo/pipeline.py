@@ -1,10 +1,13 @@
-"""The end-to-end job: collect → world model (adaptive anchor@2) → λ sweep → simulator evaluation → report.
+"""The end-to-end job: collect → world model (adaptive anchor@2) beside its fixed-32 baseline → λ sweep →
+simulator evaluation → report.
 
 ``mopo pipeline --config configs/ant/quick.yaml`` runs every stage into one folder and is resumable: a
-finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, swept cells
-with their ``cell.json``), an interrupted one continues from its checkpoint. The ``report/`` folder holds
-what a reader wants: ``report.md`` (dataset, world-model accuracy, the sweep table, timings), the plots of
-every stage and the exact configs used (``configs/*.yaml``).
+finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, compared and
+swept cells with their ``cell.json``), an interrupted one continues from its checkpoint. The baseline
+(``world_model_baseline/``) trains on the same data with the same seed, and :mod:`mopo.compare` sets the two
+side by side in ``compare/``. The ``report/`` folder holds what a reader wants: ``report.md`` (the comparison
+with its verdict first, then dataset, world-model accuracy, the sweep table, timings), the plots of every stage
+and the exact configs used (``configs/*.yaml``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from typing import Any
 import yaml
 
 from envs.collect import CollectConfig, collect
+from mopo.compare import Cell, compare_cells
+from mopo.report import comparison_section
 from mopo.sweep import cell_name, load_sweep_config, run_sweep
 from worldmodel.config import ConfigError, load_config, to_dict
 from worldmodel.dataset import DatasetError, TrajectoryDataset
@@ -45,6 +50,14 @@ class PipelineConfig:
     """``mopo train-wm`` config (the paper's method: adaptive anchor@2)."""
     world_model_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the world-model config."""
+    baseline_world_model: str = "configs/ant/wm_fixed32_quick.yaml"
+    """``mopo train-wm`` config of the reference the report compares the world model with (fixed-32), trained on
+    the same data with the same seed; empty skips the comparison."""
+    baseline_world_model_overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides of the baseline's config."""
+    compare_seeds: int = 1
+    """Seeds of the comparison, from the world model's own; each further seed trains both models again in
+    ``compare/``."""
     sweep: str = "configs/ant/sweep_quick.yaml"
     """``mopo sweep`` config (λ grid, seeds, and the MOPO-PPO run of each cell)."""
     sweep_overrides: list[str] = field(default_factory=list)
@@ -53,9 +66,17 @@ class PipelineConfig:
     """Open-loop steps of the world model's long-horizon RMSE (the imagination depth)."""
 
     def __post_init__(self) -> None:
-        for name in ("collect", "world_model", "sweep"):
+        baseline = ("baseline_world_model",) if self.baseline_world_model else ()
+        for name in ("collect", "world_model", "sweep", *baseline):
             if not Path(getattr(self, name)).is_file():
                 raise ConfigError(f"pipeline.{name}: config file {getattr(self, name)} does not exist")
+        if self.compare_seeds < 1:
+            raise ConfigError(f"pipeline.compare_seeds must be >= 1, got {self.compare_seeds}")
+        if self.baseline_world_model and Path(self.baseline_world_model).stem == Path(self.world_model).stem:
+            raise ConfigError(
+                f"pipeline: world_model and baseline_world_model share the name {Path(self.world_model).stem}, "
+                "which names them in the comparison; rename one of the files"
+            )
 
 
 def _dataset_complete(path: Path) -> bool:
@@ -104,6 +125,13 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
     trainer.fit()
     record("world_model_s", start, ran)
 
+    comparison = None
+    if config.baseline_world_model:
+        start = time.perf_counter()
+        cells = comparison_cells(config, out, dataset_path, wm_config.seed)
+        comparison = compare_cells(cells, out / "compare", long_horizon=config.long_horizon, progress=report("compare"))
+        record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
+
     start = time.perf_counter()
     wm_eval = evaluate_runs(
         EvalConfig(
@@ -132,11 +160,33 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
     configs = {
         "collect": to_dict(collect_config),
         "world_model": to_dict(wm_config),
+        **({"baseline_world_model": comparison["cells"][0]["trained_config"]} if comparison else {}),
         "sweep": {**to_dict(sweep), **to_dict(cell)},
         "pipeline": to_dict(config),
     }
     window = (wm_config.data.window, wm_config.data.stride)
-    return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings)
+    return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings, comparison)
+
+
+def comparison_cells(config: PipelineConfig, out: Path, dataset_path: Path, seed: int) -> list[Cell]:
+    """The baseline and the world model for each comparison seed: at the world model's own seed they are
+    ``world_model_baseline/`` and ``world_model/`` (the one the sweep uses), further seeds train in ``compare/``."""
+    data = f"data.path={dataset_path}"
+    variants = [
+        (config.baseline_world_model, (*config.baseline_world_model_overrides, data), out / "world_model_baseline"),
+        (config.world_model, (*config.world_model_overrides, data), out / "world_model"),
+    ]
+    return [
+        Cell(
+            Path(path).stem,
+            path,
+            seed + offset,
+            run_dir if offset == 0 else out / "compare" / f"{Path(path).stem}_seed{seed + offset}",
+            overrides,
+        )
+        for path, overrides, run_dir in variants
+        for offset in range(config.compare_seeds)
+    ]
 
 
 def write_report(
@@ -147,11 +197,16 @@ def write_report(
     wm_eval: dict[str, Any],
     sweep_result: dict[str, Any],
     timings: dict[str, float],
+    comparison: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Gathers tables, plots and configs into ``out/report``."""
+    """Gathers tables, plots and configs into ``out/report``; the comparison (:func:`mopo.compare.compare_cells`'s
+    result), when there is one, comes first."""
     folder = out / "report"
     for name, data in configs.items():
         atomic_write_text(folder / "configs" / f"{name}.yaml", yaml.safe_dump(data, sort_keys=False))
+    compare_plots = [Path(path) for path in (comparison or {}).get("files", {}).values() if path.endswith(".png")]
+    for plot in compare_plots:
+        shutil.copy2(plot, folder / plot.name)
     plots = [*sorted((out / "world_model_eval").glob("*.png")), *sorted((out / "sweep").glob("*.png"))]
     for plot in plots:
         shutil.copy2(plot, folder / plot.name)
@@ -164,6 +219,7 @@ def write_report(
         "",
         f"Made {provenance({})['created']} from the configs in `configs/`.",
         "",
+        *(comparison_section(comparison, [plot.name for plot in compare_plots]) if comparison else []),
         "## Dataset",
         "",
         f"{dataset['segments']} segments, {dataset['transitions']:,} transitions, {dataset['windows']} windows of "
@@ -199,6 +255,8 @@ def write_report(
     lines += ["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""]
     atomic_write_text(folder / "report.md", "\n".join(lines))
     summary = {"report": str(folder / "report.md"), "timings": timings, "dataset": dataset}
+    if comparison:
+        summary["comparison"] = {"verdict": comparison["verdict"], "summary": comparison["summary"]}
     atomic_write_json(folder / "summary.json", {**summary, "provenance": provenance(configs["pipeline"])})
     return json.loads(json.dumps(summary, default=str))
 

@@ -1,4 +1,5 @@
-"""Tables and plots of a λ sweep (paper, Appendix C, Fig. "MOPO λ").
+"""Tables and plots of a λ sweep (paper, Appendix C, Fig. "MOPO λ"), and the world-model comparison's section of
+the pipeline report (:func:`comparison_section`).
 
 Inputs are the sweep's cell records (one per (λ, seed), see :func:`mopo.sweep.run_cell`) and each cell's
 ``metrics.jsonl``; outputs, all written atomically into the sweep folder:
@@ -154,3 +155,28 @@ def write_sweep_report(folder: str | Path, cells: list[dict[str, Any]]) -> dict[
         "curves": plot_curves(cells, folder / "curves_over_iterations.png"),
     }
     return {name: str(path) for name, path in written.items()}
+
+
+def comparison_section(comparison: dict[str, Any], plots: list[str]) -> list[str]:
+    """Markdown lines of the pipeline report's first section: the comparison table, its verdict and its figures.
+
+    Args:
+        comparison: :func:`mopo.compare.compare_cells`'s result (``summary``, ``table``, ``verdict``).
+        plots: File names of the comparison figures beside ``report.md``.
+    """
+    summary = comparison["summary"]
+    names = " and ".join(f"`{row['variant']}`" for row in summary)
+    seeds = summary[0]["seeds"]
+    return [
+        "## World-model comparison",
+        "",
+        f"{names} trained on the same data with the same seed{'s' if seeds > 1 else ''} ({seeds}); "
+        f"`{summary[0]['variant']}` is the reference.",
+        "",
+        comparison["table"].rstrip(),
+        "",
+        f"**Verdict.** {comparison['verdict']}",
+        "",
+        *[f"![{Path(name).stem}]({name})" for name in plots],
+        "",
+    ]

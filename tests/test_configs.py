@@ -16,6 +16,7 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 def load_any(path: Path) -> object:
     """Loads a config file with the loader of its command (chosen by the file name)."""
     from envs.collect import CollectConfig
+    from mopo.compare import CompareConfig
     from mopo.film import FilmConfig
     from mopo.pipeline import PipelineConfig
     from mopo.sweep import load_sweep_config
@@ -29,6 +30,7 @@ def load_any(path: Path) -> object:
         "sweep": load_sweep_config,
         "quick": lambda p: load_config(PipelineConfig, p),
         "film": lambda p: load_config(FilmConfig, p),
+        "compare": lambda p: load_config(CompareConfig, p),
     }
     for prefix, loader in loaders.items():
         if path.name.startswith(prefix):

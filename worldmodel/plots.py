@@ -1,12 +1,15 @@
-"""PNG plots of world-model results: per-step RMSE with the mean floor, training curves, per-group RMSE.
+"""PNG plots of world-model results: per-step RMSE with the mean floor, training curves, per-group RMSE, and
+curves over seeds drawn as a mean with a ±1 std band (:func:`plot_bands`, the comparison figures).
 
-Every function takes plain data (the dicts of :mod:`worldmodel.evaluate`, the rows of ``metrics.jsonl``)
+Every function takes plain data (the dicts of :mod:`worldmodel.evaluate`, the rows of ``metrics.jsonl``, arrays)
 and writes one PNG atomically. Figures are built with matplotlib's object API (no pyplot, no GUI backend),
 so plotting works on a machine without a display.
 """
 
 from __future__ import annotations
 
+import textwrap
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -91,4 +94,65 @@ def plot_training_curves(runs: dict[str, Path], path: str | Path) -> Path:
     for axis in axes:
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8)
+    return _save(figure, path)
+
+
+Curve = tuple[np.ndarray, np.ndarray]
+"""One seed's curve: x of shape (P,) (non-decreasing) and y of shape (P,)."""
+
+
+@dataclass
+class Panel:
+    """One axis of :func:`plot_bands`: curves of several variants, each over seeds."""
+
+    xlabel: str
+    ylabel: str
+    curves: dict[str, list[Curve]]
+    """Variant name -> one (x, y) curve per seed."""
+    title: str = ""
+    log_y: bool = False
+    lines: dict[str, tuple[float, str]] = field(default_factory=dict)
+    """Variant name -> (y, label) of a dotted horizontal line in the variant's colour (e.g. a threshold)."""
+
+
+def mean_band(curves: list[Curve], points: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and std over seeds on a common x grid, shapes (P,): a single curve is returned as it is (std 0);
+    several are interpolated onto ``points`` x values spanning the range every seed covers."""
+    if len(curves) == 1:
+        x, y = curves[0]
+        return np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.zeros(len(y))
+    low = max(float(np.min(x)) for x, _ in curves)
+    high = min(float(np.max(x)) for x, _ in curves)
+    grid = np.linspace(low, high, points) if high > low else np.array([low])
+    values = np.stack([np.interp(grid, np.asarray(x, dtype=float), np.asarray(y, dtype=float)) for x, y in curves])
+    return grid, values.mean(axis=0), values.std(axis=0)
+
+
+def plot_bands(panels: list[Panel], path: str | Path, title: str = "") -> Path:
+    """Side-by-side panels; each variant is its mean over seeds with a ±1 std band (paper, Training Configuration),
+    in the same colour on every panel."""
+    names = list(dict.fromkeys(name for panel in panels for name in panel.curves))
+    colours = {name: f"C{index % 10}" for index, name in enumerate(names)}
+    figure = Figure(figsize=(6.5 * len(panels), 4.5))
+    axes = np.atleast_1d(figure.subplots(1, len(panels)))
+    for axis, panel in zip(axes, panels, strict=True):
+        for name, curves in panel.curves.items():
+            if not curves:
+                continue
+            x, mean, std = mean_band(curves)
+            seeds = f" ({len(curves)} seeds)" if len(curves) > 1 else ""
+            axis.plot(x, mean, color=colours[name], label=f"{name}{seeds}")
+            if len(curves) > 1:
+                axis.fill_between(x, mean - std, mean + std, color=colours[name], alpha=0.2, linewidth=0)
+        for name, (value, label) in panel.lines.items():
+            axis.axhline(value, color=colours.get(name, "k"), linestyle=":", linewidth=1.5, label=label)
+        axis.set(xlabel=panel.xlabel, ylabel=panel.ylabel)
+        if panel.title:
+            axis.set_title(panel.title, fontsize=9)
+        if panel.log_y:
+            axis.set_yscale("log")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8)
+    if title:
+        figure.suptitle(textwrap.fill(title, width=int(13 * 6.5 * len(panels))), fontsize=10)
     return _save(figure, path)

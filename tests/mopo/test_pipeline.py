@@ -21,6 +21,8 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
     )
     (tmp_path / "collect.yaml").write_text(collect)
     (tmp_path / "wm.yaml").write_text(yaml.safe_dump(parse_overrides(TINY_WM)))
+    # The baseline: the same tiny model at the full 16-step horizon (the "fixed-32" of these 16-step windows).
+    (tmp_path / "wm_fixed16.yaml").write_text(yaml.safe_dump(parse_overrides([*TINY_WM, "schedule.fixed_horizon=16"])))
     cell = [
         o for o in tiny_overrides(Path("x"), Path("y")) if not o.startswith(("lambda=", "run_dir=", "world_model="))
     ]
@@ -32,21 +34,33 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
         f"out={out}",
         f"collect={tmp_path / 'collect.yaml'}",
         f"world_model={tmp_path / 'wm.yaml'}",
+        f"baseline_world_model={tmp_path / 'wm_fixed16.yaml'}",
         f"sweep={tmp_path / 'sweep.yaml'}",
         "long_horizon=16",
     ]
     assert main(args) == 0
     report = (out / "report" / "report.md").read_text()
     assert "## MOPO-PPO λ sweep" in report and "| 0 | 1 |" in report and "| 1 | 1 |" in report
+    # The comparison comes first: its table (baseline first, the world model trained with fewer rollout steps),
+    # the verdict and the figures.
+    assert report.index("## World-model comparison") < report.index("## Dataset")
+    assert "| wm_fixed16 | 1 |" in report and "| wm | 1 |" in report and "**Verdict.** wm (fixed):" in report
+    assert (out / "world_model_baseline" / "cell.json").exists() and (out / "world_model" / "cell.json").exists()
+    for name in ("compare_rmse_vs_compute.png", "compare_warmup_uncertainty.png"):
+        assert f"]({name})" in report and (out / "report" / name).stat().st_size > 0
     for name in ("rmse_per_step.png", "returns_over_lambda.png", "curves_over_iterations.png"):
         assert (out / "report" / name).stat().st_size > 0
-    for stage in ("collect", "world_model", "sweep", "pipeline"):
+    for stage in ("collect", "world_model", "baseline_world_model", "sweep", "pipeline"):
         assert (out / "report" / "configs" / f"{stage}.yaml").exists()
 
-    # A rerun skips every finished stage: no collection, no policy training.
+    # A rerun skips every finished stage: no collection, no world-model or policy training.
     def refuse(*args, **kwargs):
         raise AssertionError("a finished stage ran again")
 
     monkeypatch.setattr(mopo.pipeline, "collect", refuse)
     monkeypatch.setattr(mopo.sweep, "train_policy", refuse)
+    # The pipeline's own world-model stage rewrites metrics.jsonl on resume; the baseline is not touched.
+    trained = [out / "world_model" / "checkpoint.pt", *(out / "world_model_baseline").glob("*")]
+    before = [path.stat().st_mtime_ns for path in trained]
     assert main(args) == 0
+    assert [path.stat().st_mtime_ns for path in trained] == before

@@ -1,0 +1,396 @@
+"""World-model training schedules side by side (paper, Results: Table "results", Fig. "fixed32_anchor2";
+Appendix "Compute savings").
+
+``mopo compare --config configs/ant/compare_quick.yaml`` trains every variant (a ``mopo train-wm`` config; the
+first is the reference, fixed-32) for every seed, evaluates the 32-step and the long-horizon open-loop RMSE on
+validation data, and finds the cumulative rollout steps, FLOPs and wall time at which each run first reaches the
+reference's final validation RMSE (mean over the forecast steps, same seed). A cell (variant x seed) lives in
+``<out>/<config stem>_seed<seed>`` and trains with the overrides ``seed=<s> run_dir=<dir> log.tensorboard=false``.
+The command is resumable cell by cell: a cell with its ``cell.json``, or with a checkpoint at its last
+iteration, is read back from its files without a :class:`~worldmodel.trainer.Trainer` (so a config edited since
+is no obstacle; the changed keys are recorded); an unfinished cell resumes from its checkpoint.
+
+Outputs in ``<out>/``: ``compare.md`` (the table and a verdict computed from it), ``compare.csv`` (one row per
+cell), ``compare.json`` (every cell's record) and the figures of :func:`write_figures`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mopo.compare_summary import markdown_table, summarize, verdict
+from worldmodel.checkpoint import load_checkpoint, load_world_model
+from worldmodel.config import ConfigError, changed_keys, load_config, to_dict
+from worldmodel.evaluate import EvalConfig, evaluate_run
+from worldmodel.io import atomic_write_json, atomic_write_text, resolve_device
+from worldmodel.metrics import read_jsonl
+from worldmodel.plots import Panel, plot_bands
+from worldmodel.trainer import RESUMABLE_CHANGES, TrainConfig, Trainer
+
+ProgressCallback = Callable[[dict[str, Any]], None]
+"""Receives ``{"cell", "cells", "variant", "seed", "status"}``, merged with the trainer's own progress while a
+cell trains."""
+
+
+@dataclass
+class CompareConfig:
+    """``mopo compare --config configs/ant/compare_quick.yaml [key=value ...]``."""
+
+    variants: list[str] = field(default_factory=list)
+    """``mopo train-wm`` configs; the first is the reference (fixed-32) every other one is measured against."""
+    seeds: int = 3
+    """Seeds 0 .. seeds-1 of every variant."""
+    out: str = "runs/compare/ant_quick"
+    """Folder of the cells and of compare.md, compare.csv, compare.json and the figures."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` overrides applied to every variant (e.g. ``data.path=...``)."""
+    max_eval_windows: int = 1024
+    """Validation windows of the final evaluation at each horizon (0 = all)."""
+    long_horizon: int = 160
+    """Open-loop steps of the long-horizon RMSE (the MOPO imagination depth; 0 skips it)."""
+    torch_threads: int = 0
+    """CPU threads for torch during evaluation and for variants whose own ``torch_threads`` is 0; 0 keeps torch's
+    default."""
+
+    def __post_init__(self) -> None:
+        if not self.variants:
+            raise ConfigError("compare.variants is empty; list train-wm configs, the fixed-32 reference first")
+        for path in self.variants:
+            if not Path(path).is_file():
+                raise ConfigError(f"compare.variants: config file {path} does not exist")
+        names = [Path(path).stem for path in self.variants]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"compare.variants: two configs share a file name ({names}); cells are named by it")
+        if self.seeds < 1 or self.max_eval_windows < 0 or self.long_horizon < 0 or self.torch_threads < 0:
+            raise ConfigError("compare: seeds must be >= 1 and max_eval_windows, long_horizon, torch_threads >= 0")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One training run of the comparison.
+
+    Attributes:
+        variant: Name in the table (the config's file stem).
+        config: ``mopo train-wm`` config path.
+        seed: Training seed.
+        run_dir: The run's folder.
+        overrides: ``key=value`` overrides applied before the cell's own seed, run_dir and logging.
+    """
+
+    variant: str
+    config: str
+    seed: int
+    run_dir: Path
+    overrides: tuple[str, ...] = ()
+
+    def train_config(self) -> TrainConfig:
+        """The cell's training config: the variant's YAML, its overrides, then its seed, run_dir and no TensorBoard
+        (the overrides of ``benchmarks/wm_compare.py`` before it, so that its runs read back as cells)."""
+        cell = [f"seed={self.seed}", f"run_dir={self.run_dir}", "log.tensorboard=false"]
+        return load_config(TrainConfig, self.config, [*self.overrides, *cell])
+
+
+def plan_cells(config: CompareConfig) -> list[Cell]:
+    """Every (variant, seed) of the config, variant-major, in ``<out>/<config stem>_seed<seed>``."""
+    out = Path(config.out)
+    return [
+        Cell(Path(path).stem, path, seed, out / f"{Path(path).stem}_seed{seed}", tuple(config.overrides))
+        for path in config.variants
+        for seed in range(config.seeds)
+    ]
+
+
+def run_compare(config: CompareConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
+    """Trains (or reads back) every cell and writes the outputs into ``config.out``; returns their summary."""
+    if config.torch_threads > 0:
+        torch.set_num_threads(config.torch_threads)
+    return compare_cells(plan_cells(config), config.out, config.max_eval_windows, config.long_horizon, progress)
+
+
+def compare_cells(
+    cells: list[Cell],
+    out: str | Path,
+    max_eval_windows: int = 1024,
+    long_horizon: int = 160,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Runs the given cells (the first variant is the reference; every variant needs each seed of the reference)
+    and writes compare.md, compare.csv, compare.json and the figures into ``out``.
+
+    Returns:
+        ``{"cells": [...], "summary": [...], "table": str, "verdict": str, "files": {name: path}}``.
+
+    Raises:
+        ConfigError: If a variant lacks a seed of the reference.
+    """
+    reference = cells[0].variant
+    seeds = {cell.variant: set() for cell in cells}
+    for cell in cells:
+        seeds[cell.variant].add(cell.seed)
+    for variant, found in seeds.items():
+        if not seeds[reference] <= found:
+            raise ConfigError(f"compare: variant {variant} lacks seeds {sorted(seeds[reference] - found)}")
+    settings = {"max_windows": max_eval_windows, "long_horizon": long_horizon}
+    records = []
+    for index, cell in enumerate(cells):
+        info = {"cell": index, "cells": len(cells), "variant": cell.variant, "seed": cell.seed}
+        records.append(run_cell(cell, settings, None if progress is None else _tagged(progress, info)))
+    rows = {record["run_dir"]: load_rows(record["run_dir"], record["iteration"]) for record in records}
+    targets = {r["seed"]: r["final_val_rmse"] for r in records if r["variant"] == reference}
+    for record in records:
+        record.update(reach(rows[record["run_dir"]], targets[record["seed"]]))
+    summary = summarize(records)
+    table, text = markdown_table(summary), verdict(summary)
+    out = Path(out)
+    figures = write_figures(records, rows, out)
+    files = {
+        "md": atomic_write_text(out / "compare.md", f"{table}\n{text}\n"),
+        "csv": atomic_write_text(out / "compare.csv", cells_csv(records)),
+        "json": atomic_write_json(out / "compare.json", {"cells": records, "summary": summary, "verdict": text}),
+        **figures,
+    }
+    return {
+        "cells": records,
+        "summary": summary,
+        "table": table,
+        "verdict": text,
+        "files": {name: str(path) for name, path in files.items()},
+    }
+
+
+def _tagged(progress: ProgressCallback, info: dict[str, Any]) -> ProgressCallback:
+    return lambda update: progress({**info, **update})
+
+
+def run_cell(cell: Cell, settings: dict[str, int], progress: ProgressCallback | None = None) -> dict[str, Any]:
+    """Reads back a finished cell or trains (resumes) it, then evaluates it once; returns its record.
+
+    The record (``cell.json``) holds the final evaluation, the run's totals from ``metrics.jsonl``, the resolved
+    schedule and the config it trained with; ``config_changes`` lists the keys the current config changed since
+    (beyond those a resume may change), and ``status`` says what this call did: ``read``, ``evaluated`` or
+    ``trained``.
+    """
+    config = cell.train_config()
+    total = config.schedule.iterations
+    record_path = cell.run_dir / "cell.json"
+    if record_path.is_file():
+        record = json.loads(record_path.read_text())
+        if record.get("iteration", 0) >= total and record.get("eval") == settings:
+            if progress is not None:
+                progress({"status": "read back"})
+            changes = changed_keys(record["trained_config"], to_dict(config), RESUMABLE_CHANGES)
+            return {**record, "config_changes": changes, "status": "read"}
+    checkpoint = cell.run_dir / "checkpoint.pt"
+    state = load_checkpoint(checkpoint) if checkpoint.is_file() else None
+    status = "evaluated"
+    if state is None or state["iteration"] < total:
+        if progress is not None:
+            progress({"status": "training"})
+        trainer = Trainer(config, progress=progress)
+        trainer.resume_if_possible()
+        trainer.fit()
+        state, status = load_checkpoint(checkpoint), "trained"
+    if progress is not None:
+        progress({"status": "evaluating"})
+    record = evaluate_cell(cell, config, state, settings)
+    atomic_write_json(record_path, record)
+    return {**record, "status": status}
+
+
+def evaluate_cell(cell: Cell, config: TrainConfig, state: dict[str, Any], settings: dict[str, int]) -> dict[str, Any]:
+    """The record of a finished cell: final evaluation on the cell's data, totals and schedule from its files."""
+    device = resolve_device(config.device)
+    loaded = load_world_model(cell.run_dir, device)
+    evaluation = evaluate_run(
+        loaded,
+        EvalConfig(runs=[str(cell.run_dir)], data_path=config.data.path, seed=config.seed, **settings),
+        device,
+    )
+    iteration = int(state["iteration"])
+    rows = load_rows(cell.run_dir, iteration)
+    last = rows[-1]
+    schedule = state["resolved_schedule"]
+    main = [row["world_model/rollout_length"] for row in rows if row.get("world_model/phase") == 2]
+    long = evaluation.get("long") or {}
+    return {
+        "variant": cell.variant,
+        "config": cell.config,
+        "seed": cell.seed,
+        "run_dir": str(cell.run_dir),
+        "iteration": iteration,
+        "eval": settings,
+        "mode": schedule["mode"],
+        "h_max": schedule.get("h_max") or state["config"]["data"]["forecast"],
+        "threshold": schedule.get("threshold") if schedule["mode"] == "adaptive" else None,
+        "anchor": schedule.get("anchor"),
+        "horizon": len(evaluation["short"]["rmse"]),
+        "long_horizon": len(long.get("rmse", [])),
+        "rmse_short": evaluation["short"]["rmse_mean"],
+        "rmse_short_per_step": evaluation["short"]["rmse"],
+        "rmse_long": long.get("rmse_mean"),
+        "long_windows": long.get("windows", 0),
+        "final_val_rmse": last_validated(rows)["world_model/val_rmse_mean"],
+        "rollout_steps": last["world_model/cumulative_rollout_steps"],
+        "flops": last["world_model/cumulative_flops"],
+        "wall_s": last["world_model/wall_time_s"],
+        "main_rollout_length": float(np.mean(main)) if main else None,
+        "config_changes": changed_keys(state["config"], to_dict(config), RESUMABLE_CHANGES),
+        "trained_config": state["config"],
+    }
+
+
+def load_rows(run_dir: str | Path, iteration: int) -> list[dict[str, Any]]:
+    """The rows of a run's ``metrics.jsonl`` up to ``iteration`` (a killed run may have logged a few more).
+
+    Raises:
+        ConfigError: If the file is missing or holds no row.
+    """
+    path = Path(run_dir) / "metrics.jsonl"
+    rows = [row for row in read_jsonl(path) if row["step"] <= iteration] if path.is_file() else []
+    if not rows:
+        raise ConfigError(f"{path} is missing or empty; delete {run_dir} to train that cell again")
+    return sorted(rows, key=lambda row: row["step"])
+
+
+def last_validated(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The last row with a validation RMSE (the trainer always validates at the last iteration)."""
+    return [row for row in rows if row.get("world_model/val_rmse_mean") is not None][-1]
+
+
+def first_reaching(rows: list[dict[str, Any]], target: float) -> dict[str, Any] | None:
+    """The first validated row whose mean validation RMSE is at or below ``target``; None if none is."""
+    for row in rows:
+        value = row.get("world_model/val_rmse_mean")
+        if value is not None and value <= target:
+            return row
+    return None
+
+
+def reach(rows: list[dict[str, Any]], target: float) -> dict[str, float]:
+    """Cumulative rollout steps, FLOPs and wall seconds at :func:`first_reaching` (NaN where never reached)."""
+    row = first_reaching(rows, target)
+    keys = {"reach_steps": "cumulative_rollout_steps", "reach_flops": "cumulative_flops", "reach_wall_s": "wall_time_s"}
+    return {name: float("nan") if row is None else row[f"world_model/{key}"] for name, key in keys.items()}
+
+
+CSV_COLUMNS = (
+    "variant",
+    "seed",
+    "rmse_short",
+    "rmse_long",
+    "final_val_rmse",
+    "rollout_steps",
+    "flops",
+    "wall_s",
+    "main_rollout_length",
+    "reach_steps",
+    "reach_flops",
+    "reach_wall_s",
+    "iteration",
+    "run_dir",
+)
+
+
+def cells_csv(records: list[dict[str, Any]]) -> str:
+    """CSV text with one row per cell."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(records)
+    return buffer.getvalue()
+
+
+def _series(rows: list[dict[str, Any]], x_key: str, y_key: str) -> tuple[np.ndarray, np.ndarray]:
+    kept = [row for row in rows if row.get(y_key) is not None]
+    return np.array([row[x_key] for row in kept], dtype=float), np.array([row[y_key] for row in kept], dtype=float)
+
+
+def _by_variant(records: list[dict[str, Any]], curve: Callable[[dict[str, Any]], Any]) -> dict[str, list]:
+    curves: dict[str, list] = {}
+    for record in records:
+        value = curve(record)
+        curves.setdefault(record["variant"], [])
+        if value is not None:
+            curves[record["variant"]].append(value)
+    return curves
+
+
+def _curves(records: list[dict[str, Any]], run: dict[str, list[dict]], x_key: str, y_key: str) -> dict[str, list]:
+    return _by_variant(records, lambda record: _series(run[record["run_dir"]], x_key, y_key))
+
+
+def write_figures(records: list[dict[str, Any]], rows: dict[str, list[dict]], out: Path) -> dict[str, Path]:
+    """The paper's comparison figures as PNGs in ``out``, each variant a mean over seeds with a ±1 std band:
+
+    - ``compare_rmse_vs_compute.png``: validation RMSE over cumulative rollout steps and over FLOPs;
+    - ``compare_step_rmse_equal_compute.png``: per-step validation RMSE at equal compute;
+    - ``compare_schedule.png``: executed rollout length and validation epistemic u over iterations;
+    - ``compare_warmup_uncertainty.png``: per-step u in the full-horizon warm-up (median over its iterations,
+      the curve anchor@k reads its threshold from), with each adaptive variant's threshold.
+    """
+    run = {record["run_dir"]: rows[record["run_dir"]] for record in records}
+    val = "world_model/val_rmse_mean"
+    horizon = records[0]["horizon"]
+    rmse_label = f"validation RMSE, mean over {horizon} steps"
+    steps_curves = _curves(records, run, "world_model/cumulative_rollout_steps", val)
+    compute = [
+        Panel("cumulative rollout steps", rmse_label, steps_curves),
+        Panel("training FLOPs", rmse_label, _curves(records, run, "world_model/cumulative_flops", val)),
+    ]
+    budget = min(record["flops"] for record in records)
+    steps = np.arange(1, horizon + 1)
+
+    def at_budget(record: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+        rows = run[record["run_dir"]]
+        row = next((r for r in rows if r.get(val) is not None and r["world_model/cumulative_flops"] >= budget), None)
+        return None if row is None else (steps, np.array([row[f"world_model/val_rmse/step_{k:02d}"] for k in steps]))
+
+    def warmup(record: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+        table = [
+            [row.get(f"world_model/train_epistemic/step_{k:02d}", np.nan) for k in steps]
+            for row in run[record["run_dir"]]
+            if row.get("world_model/phase") == 1
+        ]
+        return (steps, np.median(np.array(table, dtype=float), axis=0)) if table else None
+
+    thresholds = {
+        r["variant"]: (r["threshold"], f"{r['variant']}: threshold {r['threshold']:.3g} (anchor@{r['anchor']})")
+        for r in records
+        if r["threshold"] is not None
+    }
+    equal = Panel("forecast step", "validation RMSE (z-scored)", _by_variant(records, at_budget))
+    schedule = [
+        Panel("iteration", "executed rollout length", _curves(records, run, "step", "world_model/rollout_length")),
+        Panel(
+            "iteration",
+            "validation epistemic u (mean over steps)",
+            _curves(records, run, "step", "world_model/val_epistemic_mean"),
+            log_y=True,
+        ),
+    ]
+    warm = Panel(
+        "forecast step", "epistemic u (train batches)", _by_variant(records, warmup), log_y=True, lines=thresholds
+    )
+    caption = (
+        f"Per-step validation RMSE at equal compute: each run at its first validation with at least "
+        f"{budget:.3g} training FLOPs (the smallest final FLOPs among the runs)"
+    )
+    warm_caption = (
+        "Per-step u at the end of warm-up (median over the full-horizon warm-up iterations); "
+        "dotted: the adaptive threshold used"
+    )
+    return {
+        "rmse_vs_compute": plot_bands(compute, out / "compare_rmse_vs_compute.png"),
+        "step_rmse_equal_compute": plot_bands([equal], out / "compare_step_rmse_equal_compute.png", caption),
+        "schedule": plot_bands(schedule, out / "compare_schedule.png"),
+        "warmup_uncertainty": plot_bands([warm], out / "compare_warmup_uncertainty.png", warm_caption),
+    }
