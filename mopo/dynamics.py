@@ -32,7 +32,8 @@ import torch
 from torch import Tensor
 
 from envs.task import Task
-from mopo.imagination import ImaginationConfig, ImaginationEnv, data_state_bounds
+from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.starts import data_state_bounds
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import ConfigError, from_dict, replace
 from worldmodel.data import Batch, DataConfig, Normalizer, WindowData, load_splits
@@ -166,8 +167,9 @@ class WorldModelBackend:
     """The world model through an :class:`~mopo.imagination.ImaginationEnv` of N envs (same step code as training).
 
     Reward and penalty of the env are not used (the evaluator computes the task reward itself, with its own
-    context); its next state (range-clamped, before any reset), termination (task / learned / out-of-range /
-    non-finite, per its config), uncertainty and contact-head flags are. Before every :meth:`reset` the env is
+    context, and the penalty with the env's :attr:`ImaginationEnv.penalty`); its next state (range-clamped, before
+    any reset), termination (task / learned / out-of-range / non-finite, per its config), uncertainty and
+    contact-head flags are. Before every :meth:`reset` the env is
     reseeded, so the drawn heads (and samples) are the same in every evaluation.
 
     Args:
@@ -212,7 +214,7 @@ class WorldModelBackend:
         )
 
     def describe(self) -> dict:
-        """The imagined environment's description (config, λ, uncertainty kind, world model)."""
+        """The imagined environment's description (config, λ, penalty and u_ref, uncertainty kind, world model)."""
         return self.env.describe()
 
     def close(self) -> None:

@@ -4,7 +4,8 @@
 mean action) out for ``horizon`` steps (default 160, the imagination depth) from N held-out starts, once through a
 world-model backend and once through the simulator (:mod:`mopo.dynamics`), and reports:
 
-- imagined return with and without the penalty ``lambda * u``, the simulated return and the **gap**
+- imagined return with and without the penalty (``lambda * u / u_ref``, :mod:`mopo.penalty`: the imagination's
+  own penalty, so the evaluated return is the one PPO maximizes), the simulated return and the **gap**
   ``imagined - simulated`` (task reward on both sides; the paper's imagined-to-sim gap);
 - mean ``u`` along the imagined rollouts, episode lengths and termination fractions on both sides;
 - per-step state RMSE between the two trajectories in z-scored units (the world model's normalizer), over the
@@ -53,12 +54,15 @@ from mopo.dynamics import (
     WorldModelBackend,
     load_imagination_data,
 )
-from mopo.imagination import ImaginationConfig, start_rows
+from mopo.imagination import ImaginationConfig
+from mopo.penalty import UncertaintyPenalty, resolve_penalty
+from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
 from worldmodel.data import Batch, Normalizer
 from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.metrics import read_jsonl
+from worldmodel.uncertainty import UNITS
 
 Policy = Callable[[Tensor], Tensor]
 """A deterministic policy: observations (N, O) -> actions (N, A)."""
@@ -114,9 +118,10 @@ class Rollout:
         """Steps taken per env, (N,) int64."""
         return self.alive.sum(dim=0)
 
-    def returns(self, penalty_lambda: float = 0.0) -> Tensor:
-        """Sum over taken steps of ``reward - penalty_lambda * u``, (N,)."""
-        return ((self.rewards - penalty_lambda * self.uncertainty) * self.alive).sum(dim=0)
+    def returns(self, penalty: UncertaintyPenalty | None = None) -> Tensor:
+        """Sum over taken steps of ``reward - penalty(u)`` (no penalty when None), (N,)."""
+        rewards = self.rewards if penalty is None else self.rewards - penalty(self.uncertainty)
+        return (rewards * self.alive).sum(dim=0)
 
 
 @dataclass
@@ -174,7 +179,7 @@ class SimEvaluator:
         imagination: The backend under test (a :class:`~mopo.dynamics.WorldModelBackend`, or a simulator for the
             oracle).
         simulator: The reference backend.
-        penalty_lambda: λ of the penalized imagined return.
+        penalty: The penalty of the imagined return (the imagination's own, :mod:`mopo.penalty`).
         setup: Plain data describing the evaluation (recorded in every result).
         behaviour: Summary of the behaviour policy (:func:`behaviour_summary`), or None.
     """
@@ -187,7 +192,7 @@ class SimEvaluator:
         histories: Batch,
         imagination: DynamicsBackend,
         simulator: DynamicsBackend,
-        penalty_lambda: float,
+        penalty: UncertaintyPenalty,
         setup: dict[str, Any] | None = None,
         behaviour: dict[str, Any] | None = None,
     ) -> None:
@@ -207,7 +212,7 @@ class SimEvaluator:
         self.histories = histories
         self.imagination = imagination
         self.simulator = simulator
-        self.penalty_lambda = penalty_lambda
+        self.penalty = penalty
         self.setup = dict(setup or {})
         self.behaviour = behaviour
         self.device = histories.states.device
@@ -227,8 +232,9 @@ class SimEvaluator:
 
         Args:
             config: Starts and horizon.
-            imagination: Imagined-environment settings (λ, uncertainty kind, prediction, termination, history,
-                device); ``num_envs`` and ``horizon`` are set from ``config``.
+            imagination: Imagined-environment settings (λ, penalty, uncertainty kind, prediction, termination,
+                history, device); ``num_envs`` and ``horizon`` are set from ``config``, and uncertainty truncation
+                is off (an evaluation compares full-horizon rollouts; a truncated env would restart mid-rollout).
             world_model: The loaded world model.
             data: Its dataset split (:func:`~mopo.dynamics.load_imagination_data`).
             task: The task; None builds the world model's.
@@ -252,17 +258,15 @@ class SimEvaluator:
         normalizer = world_model.normalizer.to(histories.states.device)
         device = histories.states.device
         simulator = SimulatorBackend(task, count, normalizer, config.seed, device)
+        changes = {"horizon": config.horizon, "num_envs": count, "truncate_kappa": None}
+        imagined_config = from_dict(ImaginationConfig, merge(to_dict(imagination), changes), "eval imagination")
         if oracle:
             backend: DynamicsBackend = SimulatorBackend(task, count, normalizer, config.seed, device)
             described: dict[str, Any] = {"backend": "simulator (oracle)"}
+            penalty = resolve_penalty(imagined_config, world_model, data.train)
         else:
-            imagined_config = from_dict(
-                ImaginationConfig,
-                merge(to_dict(imagination), {"horizon": config.horizon, "num_envs": count}),
-                "eval imagination",
-            )
             model_backend = WorldModelBackend(imagined_config, world_model, task, windows, data.state_bounds, count)
-            backend, described = model_backend, model_backend.describe()
+            backend, described, penalty = model_backend, model_backend.describe(), model_backend.env.penalty
         setup = {
             "eval": to_dict(config),
             "num_starts": count,
@@ -270,14 +274,13 @@ class SimEvaluator:
             "start_rows": starts.tolist(),
             "penalty_lambda": imagination.penalty_lambda,
             "uncertainty": imagination.uncertainty,
+            "penalty": penalty.describe(),
             "world_model": str(world_model.path),
             "dataset": str(data.dataset.path),
             "imagination": described,
         }
         behaviour = behaviour_summary(Path(data.dataset.path).parent / "behaviour.jsonl", config.horizon, task)
-        return cls(
-            config, task, normalizer, histories, backend, simulator, imagination.penalty_lambda, setup, behaviour
-        )
+        return cls(config, task, normalizer, histories, backend, simulator, penalty, setup, behaviour)
 
     @torch.no_grad()
     def rollout(self, backend: DynamicsBackend, policy: Policy) -> Rollout:
@@ -329,7 +332,7 @@ class SimEvaluator:
         """Both rollouts and their comparison."""
         imagined = self.rollout(self.imagination, policy)
         simulated = self.rollout(self.simulator, policy)
-        result = compare(imagined, simulated, self.normalizer, self.task, self.penalty_lambda)
+        result = compare(imagined, simulated, self.normalizer, self.task, self.penalty)
         result.per_start["start_row"] = self.histories.index.cpu().tolist()
         result.setup = self.setup
         result.behaviour = self.behaviour
@@ -353,9 +356,10 @@ class SimEvaluator:
 
 
 def compare(
-    imagined: Rollout, simulated: Rollout, normalizer: Normalizer, task: Task, penalty_lambda: float
+    imagined: Rollout, simulated: Rollout, normalizer: Normalizer, task: Task, penalty: UncertaintyPenalty
 ) -> EvaluationResult:
-    """Returns, gap, lengths and per-step z-scored state RMSE of two rollouts from the same starts."""
+    """Returns, gap, lengths and per-step z-scored state RMSE of two rollouts from the same starts; the imagined
+    penalized return subtracts ``penalty(u)`` of every taken step."""
 
     def side(rollout: Rollout, penalized: bool) -> dict[str, Any]:
         returns = rollout.returns()
@@ -368,8 +372,10 @@ def compare(
             "reward_per_step": float((rollout.rewards * rollout.alive).sum() / steps.clamp(min=1)),
         }
         if penalized:
-            summary["penalized_return_mean"] = float(rollout.returns(penalty_lambda).mean())
+            summary["penalized_return_mean"] = float(rollout.returns(penalty).mean())
             summary["uncertainty_mean"] = float((rollout.uncertainty * rollout.alive).sum() / steps.clamp(min=1))
+            summary["uncertainty_estimator"] = penalty.estimator
+            summary["uncertainty_units"] = UNITS[penalty.estimator]
             summary["uncertainty_per_step"] = _masked_mean(rollout.uncertainty, rollout.alive)
         if rollout.native_rewards is not None:
             summary["native_return_mean"] = float((rollout.native_rewards * rollout.alive).sum(dim=0).mean())
@@ -385,7 +391,7 @@ def compare(
     valid = both.sum(dim=1)
     total = float(squared.mean(dim=-1).sum() / valid.sum().clamp(min=1))
     imagined_returns, simulated_returns = imagined.returns(), simulated.returns()
-    penalized = imagined.returns(penalty_lambda)
+    penalized = imagined.returns(penalty)
     return EvaluationResult(
         imagined=side(imagined, penalized=True),
         simulated=side(simulated, penalized=False),

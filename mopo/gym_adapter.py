@@ -30,9 +30,8 @@ checks this side by side against a real ``SyncVectorEnv``):
   last observation. ``seed`` reseeds the imagination's generators, which every env's later draws share. The
   caller's ``options`` are never modified (``SyncVectorEnv`` pops ``reset_mask`` from them, which makes an outer
   ``RecordEpisodeStatistics`` clear every env's statistics on a partial reset: gymnasium PR #1696).
-- Terminal observations are ``task.policy_observation(next_state)`` without the task context: exact for Ant; for
-  ANYmal their command and previous action are zero (the imagination resets a finished env's context inside its
-  step and does not return the observation from before that reset).
+- Terminal observations are the imagination's ``extras["final_observation"]``: the policy's observation of the
+  last state with the task context from before the reset (ANYmal's command and previous action included).
 - gymnasium's vector ``RecordEpisodeStatistics`` puts ``episode`` (``r``, ``l``, ``t``) and ``_episode`` at the
   top level of the infos in every mode, as over ``SyncVectorEnv``.
 
@@ -187,8 +186,7 @@ class ImaginationVectorEnv(VectorEnv):
         reported = ~restart
         infos: dict[str, Any] = {}
         if done.any():
-            # Without the context (module docstring): the imagination has already reset it for finished envs.
-            final = self._numpy(env.task.policy_observation(extras["next_state"]))
+            final = self._numpy(extras["final_observation"])
             if mode == AutoresetMode.SAME_STEP:
                 infos.update(final_obs=object_rows(final, done), _final_obs=done.copy())
                 infos.update(final_info=masked_infos(step_info, done), _final_info=done.copy())

@@ -4,15 +4,16 @@
 ``OnPolicyRunner`` on an :class:`~mopo.imagination.ImaginationEnv`. ``lambda`` is accepted as an alias of
 ``imagination.penalty_lambda`` (a dataclass field cannot be named after the Python keyword).
 
-The run is ``runner.learn`` in chunks of ``sim_eval_interval`` iterations (rsl-rl is not forked). After every chunk
-the policy is evaluated in the MuJoCo simulator and in imagination from the same held-out starts
-(:class:`~mopo.evaluate.SimEvaluator`) and a checkpoint is written, so the imagined and the simulated return of
-the paper's MOPO figure come out of one run. Output folder ``run_dir``::
+The run is one ``learn`` of :class:`~mopo.runner.MopoRunner` (rsl-rl's ``OnPolicyRunner`` with per-iteration
+hooks; rsl-rl is not forked). Every ``sim_eval_interval`` iterations and after the last, the policy is evaluated in
+the MuJoCo simulator and in imagination from the same held-out starts (:class:`~mopo.evaluate.SimEvaluator`) and a
+checkpoint is written, so the imagined and the simulated return of the paper's MOPO figure come out of one run.
+Output folder ``run_dir``::
 
     run.json               config, provenance, λ, uncertainty kind, world model, imagined-env description
     metrics.jsonl          one row per PPO iteration (imagination/, policy/) at step = iterations done, and one
                            row per simulator evaluation (sim/) at the same step; TensorBoard events beside it
-    checkpoint.pt          the latest runner checkpoint (``OnPolicyRunner.save``; infos: iterations done, λ, ...)
+    checkpoint.pt          the latest runner checkpoint (``MopoRunner.save``; infos: iterations done, λ, ...)
     sim_eval/iteration_NNNNNN.json   the full SimEvaluator report of each evaluation
     exported/policy.pt     TorchScript deterministic policy (observations (B, O) -> actions (B, A)), metadata inside
     exported/policy.onnx   the same with a dynamic batch dimension (rsl-rl's own ONNX export fixes batch 1)
@@ -27,9 +28,10 @@ reproducible but not bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,16 +39,17 @@ from typing import Any
 
 import onnx
 import torch
-from rsl_rl.algorithms import PPO
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.collect import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
-from envs.task import make_task
+from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
+from envs.task import Task, make_task
 from envs.vec_env import VecEnvWrapper
 from mopo.dynamics import load_imagination_data
 from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator, map_lambda_alias
 from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
+from mopo.rsl_compat import onnx_module
+from mopo.runner import MOPO_PPO, MopoRunner, RunnerHooks
 from worldmodel.checkpoint import load_world_model
 from worldmodel.config import ConfigError, changed_keys, from_dict, merge, parse_overrides, read_yaml, to_dict
 from worldmodel.io import (
@@ -152,18 +155,6 @@ def imagination_config(config: MopoConfig, device: torch.device) -> ImaginationC
     return from_dict(ImaginationConfig, merge(to_dict(config.imagination), changes), "imagination")
 
 
-class LoggedPPO(PPO):
-    """rsl-rl's PPO whose ``update`` also hands its mean losses to ``on_update`` (the per-iteration metrics hook)."""
-
-    on_update: Callable[[dict[str, float]], None] | None = None
-
-    def update(self) -> dict[str, float]:
-        losses = super().update()
-        if self.on_update is not None:
-            self.on_update(losses)
-        return losses
-
-
 class RolloutStatsVecEnv(VecEnvWrapper):
     """Passes an :class:`ImaginationEnv` through unchanged and accumulates its ``extras["log"]`` over a rollout.
 
@@ -193,7 +184,7 @@ class RolloutStatsVecEnv(VecEnvWrapper):
             name = key.removeprefix(LOG_PREFIX)
             if name in self.EPISODE_KEYS:
                 metrics[f"imagination/{name}"] = float(joined.mean()) if joined.numel() else math.nan
-            elif name.endswith("_terminations") or name == "time_outs":
+            elif name.endswith(("_terminations", "_time_outs")) or name == "time_outs":
                 metrics[f"imagination/{name}"] = float(joined.sum())
             else:
                 metrics[f"imagination/{name}"] = float(joined.mean()) if joined.numel() else math.nan
@@ -208,6 +199,7 @@ def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path
     return {
         "kind": "mopo_policy",
         "penalty_lambda": config.imagination.penalty_lambda,
+        "penalty": env.describe()["penalty"],
         "uncertainty": config.imagination.uncertainty,
         "world_model": str(world_model_path),
         "config": to_dict(config),
@@ -241,7 +233,7 @@ def export_policy(runner: OnPolicyRunner, folder: Path, metadata: dict[str, Any]
     jit_path = atomic_write(
         folder / "policy.pt", lambda tmp: scripted.save(str(tmp), _extra_files={POLICY_METADATA: text})
     )
-    onnx_model = actor.as_onnx(verbose=False).to("cpu").eval()
+    onnx_model = onnx_module(actor).to("cpu").eval()
     example = torch.zeros(2, onnx_model.input_size)
 
     def write_onnx(tmp: Path) -> None:
@@ -284,12 +276,7 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
         ConfigError: On an empty or missing world model, or a run folder that cannot be resumed.
         FileExistsError: If ``run_dir`` holds a checkpoint and ``resume`` is false.
     """
-    if not config.world_model:
-        raise ConfigError("train-policy: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
-    run_dir = Path(config.run_dir)
-    checkpoint = run_dir / "checkpoint.pt"
-    if checkpoint.exists() and not config.resume:
-        raise FileExistsError(f"{run_dir} already holds a policy run; pass resume=true or choose another run_dir")
+    run_dir, checkpoint = _check_run_dir(config)
     device = resolve_device(config.device)
     world_model = load_world_model(config.world_model, device)
     if config.torch_threads > 0:
@@ -302,107 +289,101 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     env = ImaginationEnv(imagination, world_model, task, windows, data.state_bounds)
     stats_env = RolloutStatsVecEnv(env)
     description = describe_run(config, env, world_model.path)
+    rsl_dir = run_dir / "rsl_rl" if config.tensorboard else None
 
-    train_cfg = runner_config(config)  # type: ignore[arg-type]  # MopoConfig has the fields runner_config reads
-    train_cfg["algorithm"]["class_name"] = f"{__name__}:LoggedPPO"
-    rsl_dir = run_dir / "rsl_rl"
-    with rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
-        runner = OnPolicyRunner(
-            stats_env, train_cfg, log_dir=str(rsl_dir) if config.tensorboard else None, device=str(device)
-        )
-    completed = 0
-    if checkpoint.exists():
-        infos = torch.load(checkpoint, map_location=device, weights_only=False).get("infos") or {}
-        if "completed_iterations" not in infos:
-            raise ConfigError(f"{checkpoint}: not a mopo train-policy checkpoint (no completed_iterations)")
-        _check_resumable(infos["mopo"]["config"], config, checkpoint)
-        runner.load(str(checkpoint), map_location=str(device))
-        completed = int(infos["completed_iterations"])
-        env.reseed(config.seed + completed)
-        env.reset()
-    runner.current_learning_iteration = completed
+    with _console(rsl_dir):
+        train_cfg = runner_config(config, algorithm=MOPO_PPO)
+        runner = MopoRunner(stats_env, train_cfg, log_dir=str(rsl_dir) if rsl_dir else None, device=str(device))
+    completed = _resume(runner, env, checkpoint, config, device)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
     drop_rows_after(run_dir / "metrics.jsonl", completed)
 
-    evaluator = None
+    evaluator, evaluate = None, None
     if config.sim_eval_starts > 0:
         eval_config = SimEvalConfig(config.sim_eval_starts, config.sim_eval_horizon, "val", config.seed)
         evaluator = SimEvaluator.from_world_model(eval_config, imagination, world_model, data, task)
-
-    state: dict[str, Any] = {"iteration": completed, "imagination": {}, "sim": {}}
-    start = time.perf_counter()
-    with MetricLogger.to_folder(run_dir, tensorboard=config.tensorboard) as logger:
-
-        def on_update(losses: dict[str, float]) -> None:
-            state["iteration"] += 1
-            actor = runner.alg.get_policy()
-            row = stats_env.pop()
-            row.update({f"policy/loss_{name}": value for name, value in losses.items()})
-            row["policy/learning_rate"] = runner.alg.learning_rate
-            row["policy/action_std"] = float(actor.output_std.detach().mean())
-            row["policy/wall_time_s"] = time.perf_counter() - start
-            logger.log(state["iteration"], row)
-            state["imagination"] = row
-            if progress is not None:
-                progress({"iteration": state["iteration"], "total": config.iterations, **row})
-
-        runner.alg.on_update = on_update
-        runner_log = runner.logger.log
-
-        def log_iteration_times(*args: Any, **kwargs: Any) -> None:
-            # rsl-rl times each iteration's rollout collection and PPO update and hands both to its logger
-            # after update(); they are logged here, at the iteration's step, beside the imagination metrics.
-            logger.log(
-                state["iteration"],
-                {"policy/collection_time_s": kwargs["collect_time"], "policy/update_time_s": kwargs["learn_time"]},
-            )
-            runner_log(*args, **kwargs)
-
-        runner.logger.log = log_iteration_times
-        first_chunk = True
-        while completed < config.iterations:
-            chunk = min(config.sim_eval_interval, config.iterations - completed)
-            with rsl_rl_console(rsl_dir / "rsl_rl.log" if config.tensorboard else None):
-                runner.learn(chunk, init_at_random_ep_len=config.init_at_random_ep_len and first_chunk)
-            first_chunk = False
-            completed += chunk
-            runner.current_learning_iteration = completed  # rsl-rl leaves the last index; the next chunk starts here
-            if runner.logger.writer is not None:
-                runner.logger.writer.close()  # learn() opens a new writer per call
-            if evaluator is not None:
-                policy = runner.alg.get_policy().as_jit().eval()
-                result = evaluator.evaluate(policy)
-                result.provenance = {"penalty_lambda": description["penalty_lambda"], "iteration": completed}
-                atomic_write_json(run_dir / "sim_eval" / f"iteration_{completed:06d}.json", result.to_dict())
-                sim_metrics = result.metrics("sim/")
-                logger.log(completed, sim_metrics)
-                state["sim"] = sim_metrics
-                if progress is not None:
-                    progress({"iteration": completed, "total": config.iterations, **sim_metrics})
-            infos = {
-                "completed_iterations": completed,
-                "mopo": {key: description[key] for key in ("penalty_lambda", "uncertainty", "world_model", "config")},
-            }
-            atomic_write(checkpoint, lambda tmp, infos=infos: runner.save(str(tmp), infos=infos))
+        evaluate = functools.partial(_evaluate_in_sim, evaluator, run_dir, config.imagination.penalty_lambda)
+    saved = {key: description[key] for key in ("penalty_lambda", "penalty", "uncertainty", "world_model", "config")}
+    with MetricLogger.to_folder(run_dir, tensorboard=config.tensorboard) as logger, _console(rsl_dir):
+        hooks = RunnerHooks(
+            logger=logger,
+            rollout_metrics=stats_env.pop,
+            evaluate=evaluate,
+            eval_interval=config.sim_eval_interval,
+            checkpoint=checkpoint,
+            checkpoint_infos={"mopo": saved},
+            progress=progress,
+        )
+        summary = runner.train(config.iterations, hooks, init_at_random_ep_len=config.init_at_random_ep_len)
     if evaluator is not None:
         evaluator.close()
-    metadata = {
-        **{key: description[key] for key in ("kind", "penalty_lambda", "uncertainty", "world_model")},
-        "iterations": completed,
+
+    exports = export_policy(runner, run_dir / "exported", _export_metadata(description, summary.iterations, task))
+    return {
+        "run_dir": str(run_dir),
+        "iterations": summary.iterations,
+        "checkpoint": str(checkpoint),
+        "exports": exports,
+        "penalty_lambda": description["penalty_lambda"],
+        "penalty": description["penalty"],
+        "uncertainty": description["uncertainty"],
+        "last_imagination": summary.last_iteration,
+        "last_sim": summary.last_evaluation,
+    }
+
+
+def _check_run_dir(config: MopoConfig) -> tuple[Path, Path]:
+    """``run_dir`` and its checkpoint path, after checking the world model is given and a resume is allowed."""
+    if not config.world_model:
+        raise ConfigError("train-policy: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
+    run_dir = Path(config.run_dir)
+    checkpoint = run_dir / "checkpoint.pt"
+    if checkpoint.exists() and not config.resume:
+        raise FileExistsError(f"{run_dir} already holds a policy run; pass resume=true or choose another run_dir")
+    return run_dir, checkpoint
+
+
+def _console(rsl_dir: Path | None) -> contextlib.AbstractContextManager[None]:
+    """rsl-rl's console output goes to ``rsl_dir/rsl_rl.log`` (nowhere without TensorBoard)."""
+    return rsl_rl_console(rsl_dir / "rsl_rl.log" if rsl_dir is not None else None)
+
+
+def _resume(runner: MopoRunner, env: ImaginationEnv, checkpoint: Path, config: MopoConfig, device: torch.device) -> int:
+    """Loads ``checkpoint`` into ``runner`` when it exists and reseeds the imagined env; returns iterations done.
+
+    Raises:
+        ConfigError: If the checkpoint is not a ``train-policy`` one or its config differs (:data:`RESUMABLE_CHANGES`).
+    """
+    if not checkpoint.exists():
+        return 0
+    infos = torch.load(checkpoint, map_location=device, weights_only=False).get("infos") or {}
+    if "completed_iterations" not in infos:
+        raise ConfigError(f"{checkpoint}: not a mopo train-policy checkpoint (no completed_iterations)")
+    _check_resumable(infos["mopo"]["config"], config, checkpoint)
+    runner.resume(checkpoint, map_location=str(device))
+    env.reseed(config.seed + runner.iterations_done)
+    env.reset()
+    return runner.iterations_done
+
+
+def _evaluate_in_sim(
+    evaluator: SimEvaluator, run_dir: Path, penalty_lambda: float, runner: OnPolicyRunner, iteration: int
+) -> dict[str, float]:
+    """Evaluates the current policy in the simulator; writes ``sim_eval/iteration_NNNNNN.json``, returns ``sim/*``."""
+    result = evaluator.evaluate(runner.alg.get_policy().as_jit().eval())
+    result.provenance = {"penalty_lambda": penalty_lambda, "iteration": iteration}
+    atomic_write_json(run_dir / "sim_eval" / f"iteration_{iteration:06d}.json", result.to_dict())
+    return result.metrics("sim/")
+
+
+def _export_metadata(description: dict[str, Any], iterations: int, task: Task) -> dict[str, Any]:
+    """What the exported policy files record about the run (``exported/policy.json``)."""
+    return {
+        **{key: description[key] for key in ("kind", "penalty_lambda", "penalty", "uncertainty", "world_model")},
+        "iterations": iterations,
         "observation_dim": task.observation_dim,
         "action_dim": task.action_dim,
         "config": description["config"],
         "versions": description["provenance"]["versions"],
-    }
-    exports = export_policy(runner, run_dir / "exported", metadata)
-    return {
-        "run_dir": str(run_dir),
-        "iterations": completed,
-        "checkpoint": str(checkpoint),
-        "exports": exports,
-        "penalty_lambda": description["penalty_lambda"],
-        "uncertainty": description["uncertainty"],
-        "last_imagination": state["imagination"],
-        "last_sim": state["sim"],
     }

@@ -45,6 +45,8 @@ class LoadedWorldModel:
         meta: Dataset metadata (task, dims, named state layout).
         config: The training config as plain data.
         path: Where it was loaded from.
+        resolved_schedule: The training schedule with its adaptive threshold T filled in (the checkpoint's
+            ``resolved_schedule``), or None when the checkpoint has none.
     """
 
     model: WorldModel
@@ -52,6 +54,7 @@ class LoadedWorldModel:
     meta: DatasetMeta
     config: dict[str, Any]
     path: Path
+    resolved_schedule: dict[str, Any] | None = None
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
@@ -71,7 +74,7 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
         raise ConfigError(f"{path}: the weights do not fit the model config stored with them ({error})") from error
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
-    return LoadedWorldModel(model, normalizer, meta, state["config"], path)
+    return LoadedWorldModel(model, normalizer, meta, state["config"], path, state.get("resolved_schedule"))
 
 
 def check_checkpoint_fits(state: dict[str, Any], meta, where: str) -> None:

@@ -7,14 +7,32 @@ The reductions are defined here once and used everywhere (trainer truncation, me
 - over state dims: the **mean** over D (so thresholds do not scale with the state dimension);
 - over the batch: the **mean** over B (:func:`batch_uncertainty`), the quantity adaptive truncation tests
   against its threshold T.
+
+Names: a per-sample value ``(B,)`` (per window in training, per env in imagination) is an ``uncertainty_per_*``;
+its batch mean (a scalar) is a ``batch_mean_uncertainty``. :data:`UNITS` states each estimator's quantity and
+units; every logged or recorded u names its estimator and carries these units.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 from torch import Tensor
 
 from worldmodel.model import Prediction
+
+Estimator = Literal["disagreement", "max_std"]
+"""``disagreement``: :func:`epistemic` (the paper's estimator, the one adaptive truncation and calibration use);
+``max_std``: :func:`max_predicted_std` (MOPO's)."""
+
+UNITS: dict[str, str] = {
+    "disagreement": "population variance over the E members of the normalized (z-scored) predicted means, mean over "
+    "the D state dims, per sample (z-units^2)",
+    "max_std": "max over the E members of the Euclidean norm over the D state dims of the predicted std, per sample "
+    "(z-units)",
+}
+"""What each estimator measures and in which units (recorded with every u)."""
 
 
 def epistemic(prediction: Prediction) -> Tensor:
@@ -53,3 +71,16 @@ def max_predicted_std(prediction: Prediction) -> Tensor:
         (B,).
     """
     return torch.linalg.vector_norm(torch.exp(prediction.log_std), dim=-1).amax(dim=0)
+
+
+def uncertainty_per_sample(prediction: Prediction, estimator: Estimator) -> Tensor:
+    """The estimator's u of every sample: :func:`epistemic` or :func:`max_predicted_std`.
+
+    Args:
+        prediction: Members (E, B, D).
+        estimator: ``disagreement`` or ``max_std``.
+
+    Returns:
+        (B,).
+    """
+    return (epistemic if estimator == "disagreement" else max_predicted_std)(prediction)

@@ -1,10 +1,8 @@
-# lambda sweep sized for 2 CPU cores: 3 penalties x 1 seed of mopo_quick.yaml.
-# lambda is relative to the scale of u: the ensemble disagreement (per-dim variance of the heads' means in
-# z-scored units, averaged over dims) of the quick Ant world model is about 2e-4 per imagined step against a
-# reward of about 1 per step (measured in the quick pipeline), so lambda in {0, 1, 5} changed the reward by
-# less than 0.1% and the policies alike; {0, 500, 2500} penalizes 0.1 and 0.5 per step.
+# lambda sweep sized for 2 CPU cores: the paper's 5 penalties x 1 seed of mopo_quick.yaml.
+# lambda is dimensionless (penalty lambda * u / u_ref, imagination.penalty: normalized): lambda = 1 costs one
+# reward unit per step at the world model's calibrated uncertainty u_ref (recorded in each cell's run.json).
 base: mopo_quick.yaml
-lambdas: [0.0, 500.0, 2500.0]
+lambdas: [0.0, 0.5, 1.0, 2.0, 5.0]
 seeds: 1
 final_eval_starts: 32
 sweep_dir: runs/sweep/ant_quick

@@ -1,5 +1,7 @@
 # MOPO-PPO in an ANYmal-D world model at paper scale (GPU): 4096 imagined envs, 160-step imagination horizon,
-# reward r - lambda * u with the ensemble's epistemic disagreement u (mopo/train.py, MopoConfig).
+# reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (mopo/train.py, mopo/penalty.py).
+# lambda = 1 means a penalty of one reward unit per step at the calibrated uncertainty (u = u_ref: the world
+# model's adaptive threshold T, else its validation u at forecast step 2; worldmodel/reference.py).
 # Velocity commands are not in the dataset: the imagination draws them per env and resamples them every 10 s
 # (the task context, envs/anymal.py); contacts for the reward come from the model's contact head.
 # Termination `either`: the learned termination head (base contact, which no state-only rule sees) OR the
@@ -10,6 +12,7 @@ imagination:
   num_envs: 4096
   horizon: 160
   penalty_lambda: 1.0
+  penalty: normalized
   uncertainty: disagreement
   prediction: random_head
   termination: either

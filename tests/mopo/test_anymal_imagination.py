@@ -21,7 +21,8 @@ from envs.collect import CollectConfig, collect
 from envs.task import Task
 from mopo.dynamics import ImaginationData, load_imagination_data
 from mopo.evaluate import SimEvalConfig, SimEvaluator
-from mopo.imagination import ImaginationConfig, ImaginationEnv, start_rows
+from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.starts import start_rows
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
 from worldmodel.config import ConfigError, to_dict
 from worldmodel.data import DataConfig, Normalizer, WindowData, split_segments

@@ -20,8 +20,11 @@ from mopo.evaluate import (
     load_policy,
 )
 from mopo.imagination import ImaginationConfig
+from mopo.penalty import UncertaintyPenalty
 from worldmodel.config import ConfigError
 from worldmodel.data import Normalizer
+from worldmodel.reference import ReferenceUncertainty
+from worldmodel.uncertainty import UNITS
 
 HISTORY = 16
 HORIZON = 24
@@ -83,6 +86,12 @@ def test_world_model_gap_is_finite_and_report_is_complete(world_model, data, tas
     assert result.imagined["uncertainty_mean"] > 0
     penalty = result.imagined["return_mean"] - result.imagined["penalized_return_mean"]
     assert penalty > 0  # lambda = 2 and u > 0 on every taken step
+    described = result.setup["penalty"]
+    assert described["mode"] == "normalized" and described["u_ref"] == evaluator.imagination.env.penalty.reference.value
+    # the penalized return is the imagination's own penalty of the recorded per-step u: lambda * u / u_ref
+    imagined = evaluator.rollout(evaluator.imagination, policy)
+    expected = ((imagined.rewards - 2.0 * imagined.uncertainty / described["u_ref"]) * imagined.alive).sum(dim=0)
+    torch.testing.assert_close(imagined.returns(evaluator.penalty), expected)
     report = result.to_dict()
     json.dumps(report, allow_nan=False)  # NaN became null
     assert len(report["state_rmse"]["per_step"]) == HORIZON
@@ -111,10 +120,16 @@ def test_compare_masks_steps_after_either_side_terminates(task) -> None:
     rewards = torch.ones(horizon, count)
     imagined = Rollout(imagined_states, 2 * rewards, torch.full((horizon, count), 0.5), imagined_alive, ~alive[0])
     simulated = Rollout(sim_states, rewards, torch.zeros(horizon, count), alive, alive[0] & False)
-    result = compare(imagined, simulated, normalizer, task, penalty_lambda=1.0)
+    raw = UncertaintyPenalty(1.0, "raw")
+    result = compare(imagined, simulated, normalizer, task, raw)
     assert result.per_start["imagined_length"] == [3, 2] and result.per_start["simulated_length"] == [3, 3]
     assert result.per_start["imagined_return"] == [6.0, 4.0]
-    assert result.per_start["imagined_penalized_return"] == [4.5, 3.0]
+    assert result.per_start["imagined_penalized_return"] == [4.5, 3.0]  # 1 * 0.5 per taken step
+    reference = ReferenceUncertainty(0.25, "measured", "hand-set", "disagreement", 2, UNITS["disagreement"])
+    normalized = compare(
+        imagined, simulated, normalizer, task, UncertaintyPenalty(1.0, "normalized", reference=reference)
+    )
+    assert normalized.per_start["imagined_penalized_return"] == [0.0, 0.0]  # 1 * 0.5 / 0.25 = 2 per taken step
     assert result.gap["return"] == pytest.approx(((6 - 3) + (4 - 3)) / 2)
     # steps 1, 2: envs 0 (0.5 per dim) and 1 (0) -> sqrt(0.25 / 2); step 3: env 0 only -> 0.5
     assert result.state_rmse["per_step"] == pytest.approx([math.sqrt(0.125), math.sqrt(0.125), 0.5])

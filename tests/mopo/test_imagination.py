@@ -37,37 +37,46 @@ def test_shapes_dtypes_and_describe(make_env) -> None:
     assert rewards.shape == (8,) and rewards.dtype == torch.float32
     assert dones.shape == (8,) and dones.dtype == torch.long
     assert extras["time_outs"].dtype == torch.bool and extras["terminated"].dtype == torch.bool
-    for key in ("raw_reward", "penalty", "uncertainty"):
+    for key in ("raw_reward", "penalty", "uncertainty_per_env"):
         assert extras[key].shape == (8,)
+    assert extras["uncertainty"] is extras["uncertainty_per_env"]  # the name the gym adapter reads
     assert extras["next_state"].shape == (8, 105) and extras["action"].shape == (8, 8)
     assert {
         "/imagination/raw_reward",
         "/imagination/penalty",
-        "/imagination/uncertainty",
+        "/imagination/batch_mean_uncertainty_disagreement",
+        "/imagination/batch_mean_uncertainty_over_u_ref",
         "/imagination/episode_length",
         "/imagination/out_of_range_terminations",
     } <= set(extras["log"])
     assert env.max_episode_length == 20 and env.episode_length_buf.dtype == torch.long
     info = env.describe()
     assert info["penalty_lambda"] == 1.0 and info["uncertainty"] == "disagreement"
+    # a random-weight model records no threshold or validation metrics: u_ref is measured on its windows
+    assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured"
+    assert info["penalty"]["u_ref"] > 0 and "z-units^2" in info["penalty"]["units"]
     assert info["imagination"]["horizon"] == 20 and env.cfg == info
     with pytest.raises(ValueError, match=r"actions must have shape \(8, 8\)"):
         env.step(torch.zeros(8, 7))
 
 
-def test_reward_is_the_task_reward_and_penalty_is_lambda_u(make_env, task) -> None:
+def test_reward_is_the_task_reward_and_penalty_is_lambda_u_over_u_ref(make_env, task) -> None:
     plain, penalized = make_env(penalty_lambda=0.0), make_env(penalty_lambda=2.0)
+    raw = make_env(penalty_lambda=2.0, penalty="raw")
+    u_ref = penalized.penalty.reference.value
     assert torch.equal(plain.state, penalized.state)
     for step in range(3):
         state = plain.state.clone()
         actions = random_actions(plain, step)
         _, r0, d0, e0 = plain.step(actions)
         _, r2, d2, e2 = penalized.step(actions)
+        _, r_raw, _, _ = raw.step(actions)
         total, terms = task.reward(state, e0["action"], e0["next_state"])
         torch.testing.assert_close(r0, total)
         torch.testing.assert_close(sum(terms.values()), total)
         assert torch.equal(e0["uncertainty"], e2["uncertainty"]) and (e0["uncertainty"] > 0).all()
-        torch.testing.assert_close(r0 - r2, 2.0 * e0["uncertainty"])
+        torch.testing.assert_close(r0 - r2, 2.0 * e0["uncertainty"] / u_ref)
+        torch.testing.assert_close(r0 - r_raw, 2.0 * e0["uncertainty"])
         assert torch.equal(d0, d2)
 
 
@@ -145,7 +154,8 @@ def test_reset_with_given_histories_and_time_out_at_horizon(make_env, identity_w
         assert bool(extras["time_outs"].all()) == (step == 3) and bool(dones.all()) == (step == 3)
     assert torch.equal(env.episode_length_buf, torch.zeros(8, dtype=torch.long))
     assert extras["log"]["/imagination/episode_length"].tolist() == [3.0] * 8
-    assert env.termination_counts()["time_outs"] == 8
+    assert env.termination_counts()["horizon_time_outs"] == 8
+    assert env.episode_summary()["episodes"] == 8 and env.episode_summary()["episode_length_mean"] == 3.0
 
 
 def test_out_of_range_states_terminate_and_are_counted(make_env, identity_world_model, task) -> None:

@@ -46,6 +46,9 @@ def test_sweep_resumes_without_redoing_finished_cells(wm_run: Path, tmp_path: Pa
         gap = float(row["imagined_return"]) - float(row["simulated_return"])
         assert gap == pytest.approx(float(row["gap"]), rel=1e-5, abs=1e-5)
     penalized = {c["penalty_lambda"]: c["imagined_return"] - c["imagined_penalized_return"] for c in result["cells"]}
+    for cell in result["cells"]:  # lambda is dimensionless: every cell records the u_ref it was scaled by
+        assert cell["penalty_mode"] == "normalized" and cell["u_ref"] > 0
+        assert cell["u_ref_source"]["source"] == "validation_metrics"  # the tiny run is not adaptive
     assert penalized[0.0] == pytest.approx(0.0, abs=1e-6) and penalized[2.0] >= 0.0
     table = (tmp_path / "sweep.md").read_text()
     assert "| 0 | 1 |" in table and "| 2 | 1 |" in table

@@ -87,7 +87,8 @@ def test_run_writes_metrics_with_imagined_and_sim_returns(trained) -> None:
     assert [row["step"] for row in iteration_rows] == [1, 2, 3]
     assert [row["step"] for row in sim_rows] == [2, 3]  # every K = 2 iterations and at the end
     for row in iteration_rows:
-        assert {"imagination/uncertainty", "policy/loss_surrogate", "policy/action_std"} <= set(row)
+        assert {"policy/loss_surrogate", "policy/learning_rate", "policy/action_std"} <= set(row)
+        assert any(key.startswith("imagination/") and "uncertainty" in key for key in row)  # the env's u, any name
     for row in sim_rows:
         assert np.isfinite(row["sim/return"]) and np.isfinite(row["sim/imagined_return"])
         assert row["sim/gap"] == pytest.approx(row["sim/imagined_return"] - row["sim/return"], abs=1e-4)
