@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# One dependency set of CI: a fresh virtual environment .ci-venv/NAME, an install and the test suite.
+#   .ci/suite.sh NAME               the README's test command (install, ruff, suite), exactly as README.md has it,
+#                                   then a check that requirements/lock.txt pinned everything it installed
+#   .ci/suite.sh NAME PIP_ARGS...   torch==2.13.0, then `pip install PIP_ARGS... -e ".[test]"`, then the suite;
+#                                   torch==2.13.0 is passed again so that no upgrade can move it
+# PYTEST_ARGS (environment, optional) narrows the suite, e.g. to some test files.
+# Appends "NAME|ok-or-FAILED|seconds|versions" to .ci-venv/results.txt; exits with the set's exit code.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+name=$1
+shift
+venv=.ci-venv/$name
+echo
+echo "==================== [$name] ${*:-README test command with requirements/lock.txt} ===================="
+start=$SECONDS
+rm -rf "$venv"
+# A fresh environment sees neither what the machine's Python has installed nor the user's site-packages.
+unset PYTHONPATH
+"${PYTHON:-python3}" -m venv "$venv" || exit 1
+# shellcheck disable=SC1091
+source "$venv/bin/activate"
+if [ "$#" -eq 0 ]; then
+  # The first bash block under "## Tests" in README.md: CI runs what a reader would type.
+  readme_command=$(awk '/^## Tests/ {t = 1} t && /^```/ {if (b) exit; b = 1; next} b' README.md)
+  if [ -z "$readme_command" ]; then
+    echo "README.md has no bash block under '## Tests': CI needs the test command there" >&2
+    exit 1
+  fi
+  echo "+ $readme_command"
+  bash -c "$readme_command"
+  code=$?
+  # Once the project is installed: a dependency missing from the lock would have come in unpinned.
+  if pip show -q mopo-wm 2>/dev/null; then
+    python .ci/lock_covers.py requirements/lock.txt || code=1
+  fi
+else
+  # No ruff here: the lint ran in the README command, and a newer ruff's new rules are no dependency problem.
+  pip install -q torch==2.13.0 && pip install -q "$@" torch==2.13.0 -e ".[test]" && python -m pytest -q ${PYTEST_ARGS:-}
+  code=$?
+fi
+if [ "$code" -eq 5 ]; then
+  echo "[$name] pytest collected no tests: that is a failure here" >&2
+  code=1
+fi
+versions=$(python - <<'EOF'
+from importlib.metadata import PackageNotFoundError, version
+
+
+def get(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "missing"
+
+
+print("  ".join(f"{n} {get(n)}" for n in ("rsl-rl-lib", "gymnasium", "mujoco", "tensordict", "torch")))
+EOF
+)
+deactivate
+status=ok
+[ "$code" -eq 0 ] || status=FAILED
+seconds=$((SECONDS - start))
+echo "[$name] $status in ${seconds}s with $versions"
+echo "$name|$status|$seconds|$versions" >> .ci-venv/results.txt
+exit "$code"
