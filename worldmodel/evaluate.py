@@ -28,7 +28,7 @@ from worldmodel.data import Batch, DataConfig, load_splits
 from worldmodel.io import atomic_write_json, provenance, resolve_device
 from worldmodel.model import WorldModel
 from worldmodel.rollout import autoregressive_rollout
-from worldmodel.uncertainty import aleatoric, epistemic
+from worldmodel.uncertainty import aleatoric, epistemic_per_dim
 
 
 @dataclass
@@ -38,6 +38,9 @@ class RolloutErrors:
     Attributes:
         rmse: RMSE over all state dims, shape (H,).
         group_rmse: RMSE per named state slice, each of shape (H,).
+        group_epistemic: Mean epistemic uncertainty per named state slice (the members' variance averaged over
+            the slice's dims instead of all D), each of shape (H,): which part of the state the members
+            disagree on.
         mean_floor: RMSE of predicting the training mean, shape (H,).
         epistemic: Mean epistemic uncertainty, shape (H,).
         aleatoric: Mean aleatoric (predicted) variance, shape (H,).
@@ -46,6 +49,7 @@ class RolloutErrors:
 
     rmse: np.ndarray
     group_rmse: dict[str, np.ndarray]
+    group_epistemic: dict[str, np.ndarray]
     mean_floor: np.ndarray
     epistemic: np.ndarray
     aleatoric: np.ndarray
@@ -56,6 +60,7 @@ class RolloutErrors:
             "rmse": self.rmse.tolist(),
             "rmse_mean": float(self.rmse.mean()),
             "group_rmse": {name: values.tolist() for name, values in self.group_rmse.items()},
+            "group_epistemic": {name: values.tolist() for name, values in self.group_epistemic.items()},
             "mean_floor": self.mean_floor.tolist(),
             "epistemic": self.epistemic.tolist(),
             "aleatoric": self.aleatoric.tolist(),
@@ -93,6 +98,7 @@ def rollout_errors(
         "aleatoric": torch.zeros(horizon, device=device),
     }
     groups = {name: torch.zeros(horizon, device=device) for name in layout}
+    group_disagreement = {name: torch.zeros(horizon, device=device) for name in layout}
     total = 0
     for batch in batches:
 
@@ -101,10 +107,12 @@ def rollout_errors(
             squared = (point_prediction(model, prediction) - target).square()
             sums["squared"][step - 1] += squared.mean(dim=-1).sum()
             sums["floor"][step - 1] += target.square().mean(dim=-1).sum()
-            sums["epistemic"][step - 1] += epistemic(prediction).sum()
+            disagreement = epistemic_per_dim(prediction)
+            sums["epistemic"][step - 1] += disagreement.mean(dim=-1).sum()
             sums["aleatoric"][step - 1] += aleatoric(prediction).sum()
             for name, (start, stop) in layout.items():
                 groups[name][step - 1] += squared[:, start:stop].mean(dim=-1).sum()
+                group_disagreement[name][step - 1] += disagreement[:, start:stop].mean(dim=-1).sum()
 
         autoregressive_rollout(model, batch.states, batch.actions, history, horizon, on_step=on_step)
         total += batch.states.shape[0]
@@ -119,6 +127,7 @@ def rollout_errors(
     return RolloutErrors(
         rmse=per_step(sums["squared"], True),
         group_rmse={name: per_step(values, True) for name, values in groups.items()},
+        group_epistemic={name: per_step(values, False) for name, values in group_disagreement.items()},
         mean_floor=per_step(sums["floor"], True),
         epistemic=per_step(sums["epistemic"], False),
         aleatoric=per_step(sums["aleatoric"], False),

@@ -35,19 +35,24 @@ UNITS: dict[str, str] = {
 """What each estimator measures and in which units (recorded with every u)."""
 
 
-def epistemic(prediction: Prediction) -> Tensor:
-    """Disagreement of the members: population variance over E of the means, mean over D.
+def epistemic_per_dim(prediction: Prediction) -> Tensor:
+    """Disagreement of the members per state dim: population variance over E of the means.
 
     Args:
         prediction: Members' means (E, B, D).
 
     Returns:
-        (B,).
+        (B, D).
     """
     means = prediction.mean
     # Written out rather than ``means.var(dim=0, unbiased=False)``: same value, but torch's CPU var kernel over
     # the leading dim of a (5, 4096, 105) tensor took 82 ms against 2.3 ms for this (measured on 2 cores).
-    return (means - means.mean(dim=0)).square().mean(dim=0).mean(dim=-1)
+    return (means - means.mean(dim=0)).square().mean(dim=0)
+
+
+def epistemic(prediction: Prediction) -> Tensor:
+    """Disagreement of the members: :func:`epistemic_per_dim` averaged over the D state dims, (B,)."""
+    return epistemic_per_dim(prediction).mean(dim=-1)
 
 
 def aleatoric(prediction: Prediction) -> Tensor:

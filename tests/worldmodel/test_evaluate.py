@@ -43,6 +43,10 @@ def test_errors_per_step_floor_and_groups(trained_run: Path) -> None:
     targets = val.batch(np.arange(val.num_windows)).states[:, 32:]
     np.testing.assert_allclose(short["mean_floor"], targets.square().mean(dim=(0, 2)).sqrt().numpy(), rtol=1e-5)
     assert all(u >= 0 for u in short["epistemic"])
+    # Likewise u: the per-group disagreement, weighted by the groups' sizes (2 dims each), is the overall one.
+    group_u = np.array([short["group_epistemic"]["position"], short["group_epistemic"]["velocity"]])
+    assert group_u.max() > 0
+    np.testing.assert_allclose(short["epistemic"], group_u.mean(axis=0), rtol=1e-5)
 
 
 def test_rollout_errors_of_a_perfect_copy_are_zero(trained_run: Path) -> None:
