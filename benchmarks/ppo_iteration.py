@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mopo.train import load_mopo_config, train_policy
+from mopo.train import MopoConfig, train_policy
+from worldmodel.config import load_config
 from worldmodel.metrics import read_jsonl
 
 
@@ -32,7 +33,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for size in args.sizes:
         with tempfile.TemporaryDirectory() as folder:
-            config = load_mopo_config(
+            config = load_config(
+                MopoConfig,
                 "configs/ant/mopo.yaml",
                 [
                     f"world_model={args.world_model}",

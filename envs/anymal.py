@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import gymnasium
@@ -361,6 +362,24 @@ class AnymalTask(Task):
         """The observation of :class:`~envs.batched_sim.BatchedTaskEnv` is the state. Returns a float64 copy (45,)."""
         return np.array(obs, dtype=np.float64)
 
+    def render_model_file(self) -> Path:
+        """``envs/assets/anymal_d.xml``, the robot :meth:`render_pose` poses."""
+        return Path(str(resources.files("envs") / "assets" / "anymal_d.xml"))
+
+    def render_pose(self, states: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """qpos (N, 19) of raw states (N, 45): base at x = y = 0, roll and pitch from the projected gravity with yaw
+        zero (yaw is not in the state), joints at ``DEFAULT_JOINT_POS`` + the ``joint_pos`` slice; the base at the
+        height where the lowest foot of ``reference``'s pose (:meth:`set_state`'s, default ``states``) touches the
+        floor."""
+        states = np.asarray(states, dtype=np.float64)
+        reference = states if reference is None else np.asarray(reference, dtype=np.float64)
+        roll, pitch = roll_pitch_from_gravity(states[:, self.layout.projected_gravity])
+        qpos = np.zeros((len(states), self.model.nq))
+        qpos[:, 2] = self.physics_from_states(reference)[0][:, 2]
+        qpos[:, 3:7] = quaternion_from_roll_pitch(roll, pitch)
+        qpos[:, 7:19] = DEFAULT_JOINT_POS + states[:, self.layout.joint_pos]
+        return qpos
+
     # ------------------------------------------------------------------------------------------------------
     # Physics side (NumPy, batched over N; used by envs.batched_sim)
     # ------------------------------------------------------------------------------------------------------
@@ -445,3 +464,25 @@ def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
         ],
         axis=1,
     )
+
+
+def roll_pitch_from_gravity(gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch (ZYX Euler, radians) of a base whose projected gravity is ``gravity`` (N, 3).
+
+    With ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body -> world) the task's projected gravity is ``R^T (0, 0, -1)`` =
+    ``(sin pitch, -cos pitch sin roll, -cos pitch cos roll)``, whatever the yaw. The vector is normalized first
+    (a predicted one is not unit length); pitch = asin(g_x), roll = atan2(-g_y, -g_z). Returns (N,), (N,).
+    """
+    gravity = np.asarray(gravity, dtype=np.float64)
+    norm = np.linalg.norm(gravity, axis=-1, keepdims=True)
+    unit = np.where(norm > 1e-9, gravity / np.maximum(norm, 1e-9), np.array([0.0, 0.0, -1.0]))
+    pitch = np.arcsin(np.clip(unit[:, 0], -1.0, 1.0))
+    roll = np.arctan2(-unit[:, 1], -unit[:, 2])
+    return roll, pitch
+
+
+def quaternion_from_roll_pitch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """MuJoCo (w, x, y, z) quaternions (N, 4) of ``Ry(pitch) Rx(roll)`` (yaw zero)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    return np.stack([cr * cp, sr * cp, cr * sp, -sr * sp], axis=-1)

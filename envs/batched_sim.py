@@ -16,8 +16,9 @@ Semantics worth knowing (documented once, here):
 - :meth:`forward` evaluates the sensors of given states without stepping (after resets).
 
 On top of it, for a task with a batched physics side (:class:`BatchedPhysicsTask`, e.g. ANYmal):
-:class:`BatchedVecEnv` (rsl-rl's ``VecEnv``, N envs, automatic resets) and :class:`BatchedTaskEnv` (one env as a
-``gymnasium.Env`` whose observation is the task state). Both step through :func:`advance`, so one step means the
+:class:`BatchedStepper` (N envs, a :class:`~envs.stepping.TaskStepper`), :class:`BatchedVecEnv` (rsl-rl's
+``VecEnv`` over it, automatic resets) and :class:`BatchedTaskEnv` (one env as a ``gymnasium.Env`` whose observation
+is the task state). All step through :func:`advance`, so one step means the
 same in both: actions clipped to ``[-task.action_limit, task.action_limit]``, the task's torch reward with the
 context before the step and the contacts of the next state, termination from the simulator's base contact, then
 the context advanced.
@@ -26,18 +27,16 @@ the context advanced.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium
 import mujoco
 import numpy as np
 import torch
 from mujoco import rollout
-from rsl_rl.env import VecEnv
-from tensordict import TensorDict
 
+from envs.stepping import SimStep, TaskVecEnv
 from envs.task import Task
-from envs.vec_env import Transition
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -146,6 +145,7 @@ class BatchedSim:
             self._rollout = None
 
 
+@runtime_checkable
 class BatchedPhysicsTask(Protocol):
     """What :class:`BatchedVecEnv` needs of a task beyond :class:`~envs.task.Task` (see ``envs/anymal.py``)."""
 
@@ -201,13 +201,94 @@ def advance(
     )
 
 
-class BatchedVecEnv(VecEnv):
+class BatchedStepper:
+    """N envs of a :class:`BatchedPhysicsTask` in one :class:`BatchedSim` (a :class:`~envs.stepping.TaskStepper`).
+
+    Every :meth:`step` goes through :func:`advance` for all N envs at once; envs outside ``active`` are stepped too
+    (one C call is cheaper than a gather) but keep their state and contacts and report reward 0 and no termination.
+    The context lives on the CPU (float32).
+
+    Args:
+        task: The task.
+        num_envs: N (>= 1).
+        seed: Seeds the reset draws (NumPy) and the context's draws (torch, commands).
+        num_threads: Threads that step the envs (``mujoco.rollout``'s pool).
+    """
+
+    def __init__(self, task: Task, num_envs: int, seed: int = 0, num_threads: int = 1) -> None:
+        self.task = task
+        self.num_envs = num_envs
+        self.sim = BatchedSim(task.model, num_envs, task.decimation, num_threads)
+        self.action_low = np.full(task.action_dim, -float(task.action_limit))
+        self.action_high = np.full(task.action_dim, float(task.action_limit))
+        self._rng = np.random.default_rng(seed)
+        self._generator = torch.Generator().manual_seed(seed)
+        self.context = task.initial_context(num_envs, "cpu", self._generator)
+        self._states = np.zeros((num_envs, task.state_dim))
+        self._contacts = np.zeros((num_envs, task.contact_dim))
+        self.reset(np.arange(num_envs))
+
+    @property
+    def states(self) -> np.ndarray:
+        """Current task states (a view). Shape: (N, D) float64."""
+        return self._states
+
+    @property
+    def contacts(self) -> np.ndarray:
+        """Current contact flags (a view). Shape: (N, C) float64."""
+        return self._contacts
+
+    def step(self, applied: np.ndarray, active: np.ndarray | None = None) -> SimStep:
+        """One :func:`advance` of all envs with clipped actions ``applied`` (N, A); ``active`` (N,) bool or None."""
+        result = advance(self.task, self.sim, self._states, applied, self.context, self._generator)
+        keep = np.ones(self.num_envs, dtype=bool) if active is None else active
+        self._states[keep] = result.next_states[keep]
+        self._contacts[keep] = result.next_contacts[keep]
+        return SimStep(
+            next_states=self._states.copy(),
+            rewards=np.where(keep, result.rewards, 0.0),
+            terminated=result.terminated & keep,
+            time_limit=np.zeros(self.num_envs, dtype=bool),
+            contacts=self._contacts.copy(),
+            terms=result.terms,
+        )
+
+    def reset(self, env_ids: np.ndarray, seeds: list[int] | None = None) -> None:
+        """Isaac Lab's reset events (``task.physics_reset``) and fresh contexts for ``env_ids`` (M,). One generator
+        serves all envs, so ``seeds`` (M,) reseed it with ``seeds[0]``."""
+        if seeds is not None:
+            self._rng = np.random.default_rng(seeds[0])
+            self._generator.manual_seed(seeds[0])
+        qpos, qvel = self.task.physics_reset(self._rng, len(env_ids))
+        self._set_physics(env_ids, qpos, qvel)
+        self._states[env_ids] = self.task.physics_states(qpos, qvel, self.sim.sensordata[env_ids])
+        self.task.reset_context(self.context, torch.as_tensor(env_ids), self._generator)
+
+    def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
+        """Puts the envs ``env_ids`` (M,) into task states (M, D) (``task.physics_from_states``, as ``set_state``);
+        the stepper's states are the given ones."""
+        qpos, qvel = self.task.physics_from_states(np.asarray(states, dtype=np.float64))
+        self._set_physics(env_ids, qpos, qvel)
+        self._states[env_ids] = states
+
+    def _set_physics(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Sets qpos (M, nq), qvel (M, nv); sensors and contacts at the default targets (zero action)."""
+        self.sim.set(env_ids, qpos, qvel)
+        self.sim.forward(env_ids, self.task.physics_control(np.zeros((len(env_ids), self.task.action_dim))))
+        self._contacts[env_ids] = self.task.physics_contacts(self.sim.sensordata[env_ids])
+
+    def close(self) -> None:
+        """Shuts the simulator's thread pool down."""
+        self.sim.close()
+
+
+class BatchedVecEnv(TaskVecEnv):
     """``num_envs`` simulators of a :class:`BatchedPhysicsTask` behind rsl-rl's ``VecEnv``, stepped in C.
 
-    Episode semantics are :class:`~envs.vec_env.GymVecEnv`'s (terminated or timed out after
-    ``task.episode_length`` steps, reset at once, ``time_outs`` = truncated and not terminated), and every step
-    reports a :class:`~envs.vec_env.Transition` with contacts in ``extras["transition"]``. Observations are
-    ``{"policy": task.policy_observation(state, context=context)}``. The context lives on the CPU (float32).
+    A :class:`~envs.stepping.TaskVecEnv` over a :class:`BatchedStepper`: episode semantics and the reported
+    :class:`~envs.stepping.Transition` (with contacts) are :mod:`envs.stepping`'s; ``extras["log"]`` also holds the
+    batch mean of every reward term as ``/reward/<term>``. Observations are
+    ``{"policy": task.policy_observation(state, context=context)}``.
 
     Args:
         task: The task.
@@ -222,87 +303,13 @@ class BatchedVecEnv(VecEnv):
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"BatchedVecEnv: num_envs must be >= 1, got {num_envs}")
-        self.task = task
-        self.num_envs = num_envs
-        self.num_actions = task.action_dim
-        self.max_episode_length = task.episode_length
-        self.device = torch.device(device)
-        self.cfg = {"task": task.name, "num_envs": num_envs, "seed": seed, "num_threads": num_threads}
-        self.sim = BatchedSim(task.model, num_envs, task.decimation, num_threads)
-        self._rng = np.random.default_rng(seed)
-        self._generator = torch.Generator().manual_seed(seed)
-        self.context = task.initial_context(num_envs, "cpu", self._generator)
-        self._states = np.zeros((num_envs, task.state_dim))
-        self._contacts = np.zeros((num_envs, task.contact_dim))
-        self._reset(np.arange(num_envs))
-        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=self.device)
-        self._episode_return = np.zeros(num_envs)
-        self._episode_length = np.zeros(num_envs, dtype=np.int64)
-
-    def _reset(self, env_ids: np.ndarray) -> None:
-        task, sim = self.task, self.sim
-        qpos, qvel = task.physics_reset(self._rng, len(env_ids))
-        sim.set(env_ids, qpos, qvel)
-        sim.forward(env_ids, task.physics_control(np.zeros((len(env_ids), task.action_dim))))
-        sensors = sim.sensordata[env_ids]
-        self._states[env_ids] = task.physics_states(qpos, qvel, sensors)
-        self._contacts[env_ids] = task.physics_contacts(sensors)
-        task.reset_context(self.context, torch.as_tensor(env_ids), self._generator)
+        cfg = {"task": task.name, "num_envs": num_envs, "seed": seed, "num_threads": num_threads}
+        super().__init__(task, BatchedStepper(task, num_envs, seed, num_threads), device, cfg)
 
     @property
-    def states(self) -> np.ndarray:
-        """Current task states (a copy). Shape: (N, D) float64."""
-        return self._states.copy()
-
-    def get_observations(self) -> TensorDict:
-        """``{"policy": (N, O)}`` for the current states and context."""
-        states = torch.as_tensor(self._states, dtype=torch.float32)
-        observation = self.task.policy_observation(states, context=self.context).to(self.device)
-        return TensorDict({"policy": observation}, batch_size=[self.num_envs])
-
-    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Steps every env once and resets those whose episode ended (see :meth:`GymVecEnv.step`); ``extras["log"]``
-        also holds the batch mean of every reward term as ``/reward/<term>``."""
-        if tuple(actions.shape) != (self.num_envs, self.num_actions):
-            raise ValueError(
-                f"BatchedVecEnv.step: actions must have shape ({self.num_envs}, {self.num_actions}), "
-                f"got {tuple(actions.shape)}"
-            )
-        limit = self.task.action_limit
-        applied = np.clip(actions.detach().cpu().numpy().astype(np.float64), -limit, limit)
-        states, contacts = self._states.copy(), self._contacts.copy()
-        result = advance(self.task, self.sim, states, applied, self.context, self._generator)
-        lengths = self.episode_length_buf.cpu().numpy() + 1
-        terminated = result.terminated
-        truncated = (lengths >= self.max_episode_length) & ~terminated
-        dones = terminated | truncated
-        self._states[:] = result.next_states
-        self._contacts[:] = result.next_contacts
-        self._episode_return += result.rewards
-        self._episode_length += 1
-        log = {f"/reward/{name}": torch.tensor(float(value.mean())) for name, value in result.terms.items()}
-        if dones.any():
-            log["/episode/return"] = torch.as_tensor(self._episode_return[dones], dtype=torch.float32)
-            log["/episode/length"] = torch.as_tensor(self._episode_length[dones], dtype=torch.float32)
-            self._episode_return[dones] = 0.0
-            self._episode_length[dones] = 0
-            self._reset(np.flatnonzero(dones))
-        lengths[dones] = 0
-        self.episode_length_buf = torch.as_tensor(lengths, dtype=torch.long, device=self.device)
-        transition = Transition(
-            states, applied, result.next_states, result.rewards, terminated, truncated, contacts, result.next_contacts
-        )
-        extras = {"time_outs": torch.as_tensor(truncated, device=self.device), "log": log, "transition": transition}
-        return (
-            self.get_observations(),
-            torch.as_tensor(result.rewards, dtype=torch.float32, device=self.device),
-            torch.as_tensor(dones, dtype=torch.long, device=self.device),
-            extras,
-        )
-
-    def close(self) -> None:
-        """Shuts the simulator's thread pool down."""
-        self.sim.close()
+    def context(self) -> Any:
+        """The task context of the N envs (CPU; :attr:`BatchedStepper.context`)."""
+        return self.stepper.context
 
 
 class BatchedTaskEnv(gymnasium.Env):

@@ -5,7 +5,8 @@ random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on
 (``task.make_vec_env``: :class:`~envs.vec_env.GymVecEnv` for Ant, :class:`~envs.batched_sim.BatchedVecEnv` for
 ANYmal) wrapped by :class:`RecordingVecEnv`, whose ``step`` hands each :class:`~envs.vec_env.Transition` to a
 :class:`SegmentRecorder`. Segments follow the dataset's conventions (worldmodel/dataset.py): L rows, the last action
-zero-padded, ``terminated`` set on the last row of a segment that ended by termination, and for tasks with
+zero-padded, ``terminated`` set on the last row of a segment that ended by termination, the simulator's reward
+of every step, why the segment ended (:class:`~worldmodel.dataset.EndReason`), and for tasks with
 contacts one row of contact flags per state. A segment ends at
 termination, at the time-out, or when it reaches ``max_segment_length`` rows; a cut segment's last state
 is also the first row of the next one, so no transition is lost: the dataset holds exactly one
@@ -17,14 +18,17 @@ Output folder ``out_dir``::
     behaviour.jsonl   one row per PPO iteration: behaviour policy's mean episode return etc.
     ppo_final.pt      final PPO checkpoint (OnPolicyRunner.save)
     ppo/              rsl-rl's TensorBoard events and its console log (rsl_rl.log), when tensorboard is on
+
+A collection holds ``out_dir``'s :class:`~worldmodel.lock.FolderLock` from its first step (a second one is
+refused, naming the PID), writes all four into ``out_dir/.staging`` and swaps them in only when complete
+(:mod:`worldmodel.staging`, which also recovers from a crash at any point). So a collection killed at any moment
+leaves the previous one whole; ``overwrite`` only allows the final swap to replace it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import os
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -40,10 +44,15 @@ from tensordict import TensorDict
 from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
 from envs.task import Task, make_task, task_names
 from envs.vec_env import Transition, VecEnvWrapper
+from worldmodel import staging
 from worldmodel.config import ConfigError, to_dict
-from worldmodel.dataset import DatasetMeta, DatasetWriter
+from worldmodel.dataset import DatasetMeta, DatasetWriter, EndReason
 from worldmodel.io import provenance, resolve_device, seed_everything
+from worldmodel.lock import FolderLock
 from worldmodel.metrics import JsonlWriter
+
+OUTPUTS = ("dataset", "behaviour.jsonl", "ppo_final.pt", "ppo")
+"""The names in ``out_dir`` a collection writes, replaces and recovers."""
 
 
 @dataclass
@@ -134,7 +143,7 @@ class SegmentRecorder:
     """Cuts the per-env stream of transitions into segments and appends them to a ``DatasetWriter``.
 
     Args:
-        writer: Destination (``append_segment(states, actions, terminated)``).
+        writer: Destination (``append_segment(states, actions, terminated, contacts, rewards, end_reason)``).
         task: The task (for dims and whether termination flags are stored).
         num_envs: N.
         max_segment_length: Longest segment in rows (>= 2).
@@ -147,6 +156,7 @@ class SegmentRecorder:
         self._states = np.zeros((num_envs, max_segment_length, task.state_dim), dtype=np.float32)
         self._actions = np.zeros((num_envs, max_segment_length, task.action_dim), dtype=np.float32)
         self._contacts = np.zeros((num_envs, max_segment_length, task.contact_dim), dtype=np.float32)
+        self._rewards = np.zeros((num_envs, max_segment_length), dtype=np.float64)
         self._rows = np.zeros(num_envs, dtype=np.int64)
         self.num_segments = 0
         self.num_transitions = 0
@@ -164,6 +174,7 @@ class SegmentRecorder:
             raise ValueError(f"task {self.task.name!r} has contacts but the simulator's transition carries none")
         self._states[envs, n] = transition.states
         self._actions[envs, n] = transition.actions
+        self._rewards[envs, n] = transition.rewards
         if with_contacts:
             self._contacts[envs, n] = transition.contacts
         n += 1
@@ -174,7 +185,11 @@ class SegmentRecorder:
         ended = transition.terminated | transition.truncated
         full = n + 1 >= self.max_segment_length
         for i in np.flatnonzero(ended | full):
-            self._emit(i, terminated=bool(transition.terminated[i]))
+            if transition.terminated[i]:
+                reason = EndReason.TERMINATED
+            else:
+                reason = EndReason.TIME_OUT if transition.truncated[i] else EndReason.SEGMENT_CAP
+            self._emit(i, reason)
             if ended[i]:
                 n[i] = 0
             else:
@@ -182,22 +197,27 @@ class SegmentRecorder:
                 self._contacts[i, 0] = self._contacts[i, n[i]]
                 n[i] = 0
 
-    def _emit(self, i: int, terminated: bool) -> None:
+    def _emit(self, i: int, reason: EndReason) -> None:
         length = int(self._rows[i]) + 1
         flags = None
         if self.task.has_termination:
             flags = np.zeros(length, dtype=bool)
-            flags[-1] = terminated
+            flags[-1] = reason == EndReason.TERMINATED
         contacts = self._contacts[i, :length] if self.task.contact_dim > 0 else None
         self.writer.append_segment(
-            self._states[i, :length], self._actions[i, :length], terminated=flags, contacts=contacts
+            self._states[i, :length],
+            self._actions[i, :length],
+            terminated=flags,
+            contacts=contacts,
+            rewards=self._rewards[i, :length],
+            end_reason=reason,
         )
         self.num_segments += 1
 
     def close_open_segments(self) -> None:
-        """Writes every env's unfinished segment (cut, not terminated) with at least one transition."""
+        """Writes every env's unfinished segment (``COLLECTION_END``) with at least one transition."""
         for i in np.flatnonzero(self._rows >= 1):
-            self._emit(i, terminated=False)
+            self._emit(i, EndReason.COLLECTION_END)
             self._rows[i] = 0
 
 
@@ -268,27 +288,36 @@ def collect(
 
     Returns:
         Summary: ``out_dir``, ``dataset`` (path), ``transitions``, ``segments``, ``iterations``, ``wall_s``,
-        ``transitions_per_second``, ``final_mean_return`` (last iteration with ended episodes), ``checkpoint``.
+        ``transitions_per_second``, ``final_mean_return`` (last iteration with ended episodes), ``checkpoint``,
+        ``recovered`` (the :mod:`worldmodel.staging` state found on start, ``"old_only"`` after a clean run) and
+        ``stale_lock_pid`` (PID of a dead earlier holder whose lock was taken over, else None).
 
     Raises:
         FileExistsError: If ``out_dir`` already holds a collection and ``config.overwrite`` is false.
+        FolderLockedError: If another process collects into ``out_dir`` (a ``FileExistsError`` naming its PID).
     """
     out = Path(out_dir if out_dir is not None else config.out_dir)
-    owned = ["dataset", "behaviour.jsonl", "ppo_final.pt", "ppo"]
-    present = [name for name in owned if (out / name).exists()]
-    if present and not config.overwrite:
-        raise FileExistsError(
-            f"{out} already holds a collection ({present}); pass overwrite=true or choose another out_dir"
-        )
-    if (out / "ppo").exists():
-        shutil.rmtree(out / "ppo")  # the old run's TensorBoard and console logs
-    out.mkdir(parents=True, exist_ok=True)
-    # The dataset writer swaps its folder in only on a clean close; the behaviour log that describes it is
-    # written aside and swapped in at the same point, so an interrupted overwrite leaves the old pair intact.
-    behaviour_path = out / ("behaviour.jsonl.partial" if "dataset" in present else "behaviour.jsonl")
-    if behaviour_path.name.endswith(".partial") and behaviour_path.exists():
-        behaviour_path.unlink()
+    with FolderLock(out, "collect") as lock:
+        recovered = staging.recover(out, OUTPUTS)
+        present = [name for name in OUTPUTS if (out / name).exists()]
+        if present and not config.overwrite:
+            raise FileExistsError(
+                f"{out} already holds a collection ({present}); pass overwrite=true or choose another out_dir"
+            )
+        summary = _collect_into(config, staging.staging_folder(out), progress)
+        staging.commit(out, OUTPUTS)
+    return {
+        "out_dir": str(out),
+        "dataset": str(out / "dataset"),
+        **summary,
+        "checkpoint": str(out / "ppo_final.pt"),
+        "recovered": recovered,
+        "stale_lock_pid": lock.stale_pid,
+    }
 
+
+def _collect_into(config: CollectConfig, out: Path, progress: ProgressCallback | None) -> dict[str, Any]:
+    """The collection itself, written into the empty folder ``out``; returns the counts of :func:`collect`."""
     seed_everything(config.seed)
     if config.torch_threads > 0:
         torch.set_num_threads(config.torch_threads)
@@ -301,14 +330,16 @@ def collect(
         layout=task.layout.as_ranges(),
         contact_dim=task.contact_dim,
         has_termination=task.has_termination,
+        has_rewards=True,
+        has_end_reasons=True,
         provenance=provenance(to_dict(config), seed=config.seed),
     )
     log_dir = out / "ppo" if config.tensorboard else None
     start = time.perf_counter()
     state: dict[str, Any] = {"iteration": 0, "last_return": math.nan}
     with (
-        DatasetWriter(out / "dataset", meta, overwrite=config.overwrite, flush_every=0) as writer,
-        contextlib.closing(JsonlWriter(behaviour_path)) as behaviour,
+        DatasetWriter(out / "dataset", meta, flush_every=0) as writer,
+        contextlib.closing(JsonlWriter(out / "behaviour.jsonl")) as behaviour,
     ):
         recorder = SegmentRecorder(writer, task, config.num_envs, config.max_segment_length)
         sim = task.make_vec_env(config.num_envs, seed=config.seed, device=device, num_threads=config.sim_threads)
@@ -371,17 +402,12 @@ def collect(
         checkpoint = out / "ppo_final.pt"
         runner.save(str(checkpoint), infos={"collect_config": to_dict(config)})
         sim.close()
-    if behaviour_path != out / "behaviour.jsonl":
-        os.replace(behaviour_path, out / "behaviour.jsonl")
     wall = time.perf_counter() - start
     return {
-        "out_dir": str(out),
-        "dataset": str(out / "dataset"),
         "transitions": recorder.num_transitions,
         "segments": recorder.num_segments,
         "iterations": config.iterations,
         "wall_s": wall,
         "transitions_per_second": recorder.num_transitions / wall,
         "final_mean_return": state["last_return"],
-        "checkpoint": str(checkpoint),
     }

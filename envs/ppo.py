@@ -14,9 +14,9 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, ClassVar, Literal, Protocol
 
-from worldmodel.config import to_dict
+from worldmodel.config import ConfigError, check_number, to_dict
 
 Activation = Literal["elu", "selu", "relu", "lrelu", "tanh", "gelu", "swish", "mish"]
 
@@ -24,6 +24,9 @@ Activation = Literal["elu", "selu", "relu", "lrelu", "tanh", "gelu", "swish", "m
 @dataclass
 class PPOConfig:
     """rsl-rl PPO hyperparameters (``rsl_rl.algorithms.PPO``)."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"schedule": "learning_rate_schedule"}
+    """Old keys refused with a hint and mapped in saved configs (:mod:`worldmodel.config`)."""
 
     num_learning_epochs: int = 5
     """Passes over each rollout per update."""
@@ -40,15 +43,27 @@ class PPOConfig:
     entropy_coef: float = 0.0
     """Weight of the entropy bonus."""
     learning_rate: float = 3e-4
-    """Initial Adam learning rate (adapted when schedule is adaptive)."""
+    """Initial Adam learning rate (adapted when learning_rate_schedule is adaptive)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip."""
-    schedule: Literal["adaptive", "fixed"] = "adaptive"
-    """Learning-rate schedule: adaptive keeps the KL near desired_kl."""
+    learning_rate_schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """adaptive: the learning rate is raised or lowered to keep the KL near desired_kl; fixed: constant (rsl-rl's
+    ``schedule``; :func:`runner_config` maps it)."""
     desired_kl: float = 0.01
-    """Target KL of the adaptive schedule."""
+    """Target KL of the adaptive learning-rate schedule."""
     use_clipped_value_loss: bool = True
     """Clip the value update like the policy ratio."""
+
+    def __post_init__(self) -> None:
+        for name in ("num_learning_epochs", "num_mini_batches"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"ppo.{name} must be an integer >= 1, got {getattr(self, name)}")
+        for name in ("clip_param", "learning_rate", "desired_kl"):
+            check_number(f"ppo.{name}", getattr(self, name), 0.0, open_low=True)
+        for name in ("gamma", "lam"):
+            check_number(f"ppo.{name}", getattr(self, name), 0.0, 1.0, open_low=True)
+        for name in ("value_loss_coef", "entropy_coef", "max_grad_norm"):
+            check_number(f"ppo.{name}", getattr(self, name), 0.0)
 
 
 @dataclass
@@ -66,6 +81,10 @@ class ActorConfig:
     std_type: Literal["scalar", "log"] = "scalar"
     """Parameterisation of the learned standard deviation."""
 
+    def __post_init__(self) -> None:
+        check_hidden_dims("actor", self.hidden_dims)
+        check_number("actor.init_std", self.init_std, 0.0, open_low=True)
+
 
 @dataclass
 class CriticConfig:
@@ -77,6 +96,15 @@ class CriticConfig:
     """Hidden activation."""
     obs_normalization: bool = True
     """Running z-score of the observations inside the model."""
+
+    def __post_init__(self) -> None:
+        check_hidden_dims("critic", self.hidden_dims)
+
+
+def check_hidden_dims(section: str, hidden_dims: list[int]) -> None:
+    """Refuses an empty network or a layer narrower than 1 (``[0]`` would build a network that cannot learn)."""
+    if not hidden_dims or any(width < 1 for width in hidden_dims):
+        raise ConfigError(f"{section}.hidden_dims must be a non-empty list of widths >= 1, got {hidden_dims}")
 
 
 class PPORunConfig(Protocol):
@@ -105,7 +133,7 @@ def runner_config(config: PPORunConfig, algorithm: str = "PPO") -> dict[str, Any
         "check_for_nan": True,
         "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
         "logger": "tensorboard",
-        "algorithm": {"class_name": algorithm, **to_dict(config.ppo), "rnd_cfg": None, "symmetry_cfg": None},
+        "algorithm": {"class_name": algorithm, **_rsl_rl_ppo(config.ppo), "rnd_cfg": None, "symmetry_cfg": None},
         "actor": {
             "class_name": "MLPModel",
             "hidden_dims": list(config.actor.hidden_dims),
@@ -124,6 +152,13 @@ def runner_config(config: PPORunConfig, algorithm: str = "PPO") -> dict[str, Any
             "obs_normalization": config.critic.obs_normalization,
         },
     }
+
+
+def _rsl_rl_ppo(ppo: PPOConfig) -> dict[str, Any]:
+    """PPO's keys as rsl-rl names them (``learning_rate_schedule`` is rsl-rl's ``schedule``)."""
+    data = to_dict(ppo)
+    data["schedule"] = data.pop("learning_rate_schedule")
+    return data
 
 
 @contextlib.contextmanager

@@ -19,6 +19,7 @@ import importlib.metadata
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, TypeVar
 
 import gymnasium
@@ -185,6 +186,27 @@ class Task(ABC):
         high = torch.as_tensor(env.action_space.high, dtype=torch.float32, device=device)
         env.close()
         return low, high
+
+    def render_model_file(self) -> Path:
+        """The MJCF file of the robot that :meth:`render_pose` poses (films of rollouts, ``mopo film``).
+
+        Raises:
+            NotImplementedError: For a task whose states cannot be shown as a pose (the default).
+        """
+        raise NotImplementedError(f"task {self.name!r} cannot be filmed (it does not implement Task.render_pose)")
+
+    def render_pose(self, states: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """qpos (N, nq) of :meth:`render_model_file`'s model that shows raw states (N, D) as robot poses.
+
+        Args:
+            states: Raw states. Shape: (N, D).
+            reference: Raw states (N, D) whose poses set the base heights (so that a prediction and its ground
+                truth stand at one height); None: each pose's own.
+
+        Raises:
+            NotImplementedError: For a task whose states cannot be shown as a pose (the default).
+        """
+        raise NotImplementedError(f"task {self.name!r} cannot be filmed (it does not implement Task.render_pose)")
 
     @property
     def observation_dim(self) -> int:

@@ -1,9 +1,12 @@
-"""The ``mopo`` command: one subcommand per pipeline stage, each a YAML config plus ``key=value`` overrides.
+"""The ``mopo`` command: one subcommand per pipeline stage, each YAML configs plus ``key=value`` overrides.
+
+``--config`` may be given several times: the files stack in order, a later one overriding an earlier one (a robot's
+world model, a truncation variant, a size tier), and the ``key=value`` overrides come last (configs/README.md).
 
 Examples::
 
     mopo collect --config configs/ant/collect.yaml
-    mopo train-wm --config configs/ant/wm_adaptive_quick.yaml data.path=runs/collect/ant_quick/dataset
+    mopo train-wm --config configs/ant/wm.yaml --config configs/wm/adaptive.yaml --config configs/ant/wm_quick.yaml
     mopo eval-wm runs=[runs/wm/ant_adaptive_quick,runs/wm/ant_fixed32_quick] out=runs/eval
     mopo calibrate --config configs/ant/calibrate_quick.yaml
     mopo compare --config configs/ant/compare_quick.yaml seeds=1
@@ -30,6 +33,7 @@ from typing import Any
 from tqdm import tqdm
 
 from worldmodel.config import ConfigError, load_config
+from worldmodel.errors import NonFiniteTrainingError
 
 PROGRESS_SECONDS = "MOPO_PROGRESS_SECONDS"
 """Environment variable: seconds between plain progress lines when stderr is not a terminal (default 10)."""
@@ -167,6 +171,26 @@ def _run_train_wm(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_export_dataset(args: argparse.Namespace) -> int:
+    from envs.dataset_io import ExportConfig, export_dataset
+
+    summary = export_dataset(load_config(ExportConfig, args.config, args.overrides))
+    if summary["note"]:
+        print(f"mopo export-dataset: {summary['note']}", file=sys.stderr)
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _run_import_dataset(args: argparse.Namespace) -> int:
+    from envs.dataset_io import ImportConfig, import_dataset
+
+    summary = import_dataset(load_config(ImportConfig, args.config, args.overrides))
+    if summary["note"]:
+        print(f"mopo import-dataset: {summary['note']}", file=sys.stderr)
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
 def _run_tasks(args: argparse.Namespace) -> int:
     from envs.task import describe_tasks
 
@@ -205,9 +229,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_train_policy(args: argparse.Namespace) -> int:
-    from mopo.train import load_mopo_config, train_policy
+    from mopo.train import MopoConfig, train_policy
 
-    config = load_mopo_config(args.config, args.overrides)
+    config = load_config(MopoConfig, args.config, args.overrides)
     with Progress("train-policy") as progress:
         summary = train_policy(config, progress=progress.update)
     print(json.dumps(summary, indent=2, default=str))
@@ -268,6 +292,8 @@ def _run_film(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
+    "export-dataset": ("a dataset as Minari, or as a D4RL-style .npz / .hdf5 file", _run_export_dataset),
+    "import-dataset": ("a Minari dataset or a D4RL-style file as a new dataset folder", _run_import_dataset),
     "tasks": ("the registered tasks (built-in and from the mopo_wm.tasks entry points)", _run_tasks),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
@@ -286,7 +312,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_text, _) in COMMANDS.items():
         command = sub.add_parser(name, help=help_text, description=help_text)
-        command.add_argument("--config", type=Path, default=None, help="YAML config (see configs/)")
+        command.add_argument(
+            "--config",
+            type=Path,
+            action="append",
+            default=None,
+            help="YAML config (see configs/); repeat to stack files, a later one overriding an earlier one",
+        )
         command.add_argument("overrides", nargs="*", help="key=value overrides, e.g. optim.lr=3e-4")
     return parser
 
@@ -297,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return COMMANDS[args.command][1](args)
-    except (ConfigError, ValueError, FileNotFoundError, FileExistsError) as error:
+    except (ConfigError, ValueError, FileNotFoundError, FileExistsError, NonFiniteTrainingError) as error:
         print(f"mopo {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,14 +1,14 @@
 """World-model training schedules side by side (paper, Results: Table "results", Fig. "fixed32_anchor2";
 Appendix "Compute savings").
 
-``mopo compare --config configs/ant/compare_quick.yaml`` trains every variant (a ``mopo train-wm`` config; the
-first is the reference, fixed-32) for every seed, evaluates the 32-step and the long-horizon open-loop RMSE on
-validation data, and finds the cumulative rollout steps, FLOPs and wall time at which each run first reaches the
-reference's final validation RMSE (mean over the forecast steps, same seed). A cell (variant x seed) lives in
-``<out>/<config stem>_seed<seed>`` and trains with the overrides ``seed=<s> run_dir=<dir> log.tensorboard=false``.
-The command is resumable cell by cell: a cell with its ``cell.json``, or with a checkpoint at its last
-iteration, is read back from its files without a :class:`~worldmodel.trainer.Trainer` (so a config edited since
-is no obstacle; the changed keys are recorded); an unfinished cell resumes from its checkpoint.
+``mopo compare --config configs/ant/compare_quick.yaml`` trains every variant (``mopo train-wm`` configs stacked in
+order, :class:`~mopo.variants.Variant`; the first is the reference, fixed-32) for every seed, evaluates the 32-step
+and the long-horizon open-loop RMSE on validation data, and finds the cumulative rollout steps, FLOPs and wall time
+at which each run first reaches the reference's final validation RMSE (mean over the forecast steps, same seed). A
+cell (variant x seed) lives in ``<out>/<variant name>_seed<seed>`` and trains with the overrides ``seed=<s>
+run_dir=<dir> log.tensorboard=false``. The command is resumable cell by cell: a cell with its ``cell.json``, or with
+a checkpoint at its last iteration, is read back from its files without a :class:`~worldmodel.trainer.Trainer` (so a
+config edited since is no obstacle; the changed keys are recorded); an unfinished cell resumes from its checkpoint.
 
 Outputs in ``<out>/``: ``compare.md`` (the table and a verdict computed from it), ``compare.csv`` (one row per
 cell), ``compare.json`` (every cell's record) and the figures of :func:`write_figures`.
@@ -28,8 +28,9 @@ import numpy as np
 import torch
 
 from mopo.compare_summary import markdown_table, summarize, verdict
+from mopo.variants import VariantSpec, as_variant
 from worldmodel.checkpoint import load_checkpoint, load_world_model
-from worldmodel.config import ConfigError, changed_keys, load_config, to_dict
+from worldmodel.config import ConfigError, changed_keys, load_config, to_dict, upgrade
 from worldmodel.evaluate import EvalConfig, evaluate_run
 from worldmodel.io import atomic_write_json, atomic_write_text, resolve_device
 from worldmodel.metrics import read_jsonl
@@ -45,8 +46,9 @@ cell trains."""
 class CompareConfig:
     """``mopo compare --config configs/ant/compare_quick.yaml [key=value ...]``."""
 
-    variants: list[str] = field(default_factory=list)
-    """``mopo train-wm`` configs; the first is the reference (fixed-32) every other one is measured against."""
+    variants: list[VariantSpec] = field(default_factory=list)
+    """The world-model variants (:data:`VariantSpec`); the first is the reference (fixed-32) every other one is
+    measured against."""
     seeds: int = 3
     """Seeds 0 .. seeds-1 of every variant."""
     out: str = "runs/compare/ant_quick"
@@ -64,12 +66,12 @@ class CompareConfig:
     def __post_init__(self) -> None:
         if not self.variants:
             raise ConfigError("compare.variants is empty; list train-wm configs, the fixed-32 reference first")
-        for path in self.variants:
-            if not Path(path).is_file():
-                raise ConfigError(f"compare.variants: config file {path} does not exist")
-        names = [Path(path).stem for path in self.variants]
+        names = [as_variant(spec).name for spec in self.variants]
         if len(set(names)) != len(names):
-            raise ConfigError(f"compare.variants: two configs share a file name ({names}); cells are named by it")
+            raise ConfigError(
+                f"compare.variants: two variants share a file name or a name ({names}), which names their cells; "
+                "give one of them a name:"
+            )
         if self.seeds < 1 or self.max_eval_windows < 0 or self.long_horizon < 0 or self.torch_threads < 0:
             raise ConfigError("compare: seeds must be >= 1 and max_eval_windows, long_horizon, torch_threads >= 0")
 
@@ -79,15 +81,15 @@ class Cell:
     """One training run of the comparison.
 
     Attributes:
-        variant: Name in the table (the config's file stem).
-        config: ``mopo train-wm`` config path.
+        variant: Name in the table (:attr:`Variant.name`).
+        config: ``mopo train-wm`` config files, stacked in order.
         seed: Training seed.
         run_dir: The run's folder.
         overrides: ``key=value`` overrides applied before the cell's own seed, run_dir and logging.
     """
 
     variant: str
-    config: str
+    config: tuple[str, ...]
     seed: int
     run_dir: Path
     overrides: tuple[str, ...] = ()
@@ -100,11 +102,12 @@ class Cell:
 
 
 def plan_cells(config: CompareConfig) -> list[Cell]:
-    """Every (variant, seed) of the config, variant-major, in ``<out>/<config stem>_seed<seed>``."""
+    """Every (variant, seed) of the config, variant-major, in ``<out>/<variant name>_seed<seed>``."""
     out = Path(config.out)
+    variants = [as_variant(spec) for spec in config.variants]
     return [
-        Cell(Path(path).stem, path, seed, out / f"{Path(path).stem}_seed{seed}", tuple(config.overrides))
-        for path in config.variants
+        Cell(v.name, tuple(v.files), seed, out / f"{v.name}_seed{seed}", (*v.overrides, *config.overrides))
+        for v in variants
         for seed in range(config.seeds)
     ]
 
@@ -180,14 +183,14 @@ def run_cell(cell: Cell, settings: dict[str, int], progress: ProgressCallback | 
     ``trained``.
     """
     config = cell.train_config()
-    total = config.schedule.iterations
+    total = config.truncation.iterations
     record_path = cell.run_dir / "cell.json"
     if record_path.is_file():
         record = json.loads(record_path.read_text())
         if record.get("iteration", 0) >= total and record.get("eval") == settings:
             if progress is not None:
                 progress({"status": "read back"})
-            changes = changed_keys(record["trained_config"], to_dict(config), RESUMABLE_CHANGES)
+            changes = changed_keys(upgrade(TrainConfig, record["trained_config"]), to_dict(config), RESUMABLE_CHANGES)
             return {**record, "config_changes": changes, "status": "read"}
     checkpoint = cell.run_dir / "checkpoint.pt"
     state = load_checkpoint(checkpoint) if checkpoint.is_file() else None

@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from envs.batched_sim import BatchedPhysicsTask, BatchedStepper
+from envs.stepping import GymStepper, TaskStepper
 from envs.task import Task
 from mopo.imagination import ImaginationConfig, ImaginationEnv
 from mopo.starts import data_state_bounds
@@ -77,17 +79,27 @@ class DynamicsBackend(Protocol):
 
 
 class SimulatorBackend:
-    """N MuJoCo simulators of ``task`` (stepped in a Python loop; MuJoCo is single-env).
+    """N MuJoCo simulators of ``task`` behind a :class:`~envs.stepping.TaskStepper`.
+
+    Batched (``batched=True``, the default where the task has a batched physics side,
+    :class:`~envs.batched_sim.BatchedPhysicsTask`: ANYmal), all N envs step in one ``mujoco.rollout`` call
+    (:class:`~envs.batched_sim.BatchedStepper`); per env (``batched=False``, every task), ``task.make_env()``
+    simulators step in a Python loop (:class:`~envs.stepping.GymStepper`). Both make the same physics calls: the
+    batched simulator's rollout starts every env's step from the same full physics state with a zero solver warm
+    start, exactly as the per-env ANYmal simulator (a one-env :class:`~envs.batched_sim.BatchedSim`) does, so the two
+    give identical numbers (tests/mopo/test_dynamics.py). Gymnasium tasks (Ant, HalfCheetah) have no batched side:
+    ``mujoco.rollout`` would drop the warm start that gymnasium's ``mj_step`` carries between steps (numbers equal
+    only to solver tolerance) and their observations need ``mj_rnePostConstraint`` after the step.
 
     Every :meth:`reset` first resets env i with ``seed + i`` (clearing the simulator's time limit and solver warm
     start, so an evaluation does not depend on earlier ones), then puts it into the history's last state. An env
-    that terminated is not stepped again; it keeps its terminal state (and its last contacts).
+    that terminated is not stepped again (the batched simulator steps it but discards the result); it keeps its
+    terminal state (and its last contacts).
 
     Termination is ``task.terminated(next_state)`` or the simulator's own ``terminated`` flag (Ant: the same rule;
-    ANYmal: the base-contact flag, which a state alone does not show). Contacts are the simulator's
-    (``info["contacts"]`` of a step, for tasks with ``contact_dim > 0``). ``extras["native_reward"]`` (the
-    simulator's own reward) is reported only for tasks without a context: a task with one (ANYmal) rewards the
-    simulator's own commands there, not the evaluator's.
+    ANYmal: the base-contact flag, which a state alone does not show). Contacts are the simulator's (for tasks with
+    ``contact_dim > 0``). ``extras["native_reward"]`` (the simulator's own reward) is reported only for tasks
+    without a context: a task with one (ANYmal) rewards the simulator's own commands there, not the evaluator's.
 
     Args:
         task: The task (simulator factory, ``set_state``, ``terminated``).
@@ -95,23 +107,40 @@ class SimulatorBackend:
         normalizer: De-normalizes the histories' last states.
         seed: Reset seed of env 0.
         device: Device of the returned tensors.
+        batched: Step all envs in one call; None: where the task has a batched physics side.
+
+    Raises:
+        ValueError: If ``num_envs < 1``, or ``batched=True`` for a task without a batched physics side.
     """
 
     name = "simulator"
 
     def __init__(
-        self, task: Task, num_envs: int, normalizer: Normalizer, seed: int = 0, device: torch.device | str = "cpu"
+        self,
+        task: Task,
+        num_envs: int,
+        normalizer: Normalizer,
+        seed: int = 0,
+        device: torch.device | str = "cpu",
+        batched: bool | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"SimulatorBackend: num_envs must be >= 1, got {num_envs}")
+        has_batched = isinstance(task, BatchedPhysicsTask)
+        if batched and not has_batched:
+            raise ValueError(
+                f"SimulatorBackend: batched=True needs a task with a batched physics side (envs.batched_sim."
+                f"BatchedPhysicsTask, e.g. anymal); {task.name!r} has none, use batched=False"
+            )
         self.task = task
         self.num_envs = num_envs
         self.device = torch.device(device)
         self.normalizer = normalizer.to(self.device)
         self.seed = seed
-        self.envs = [task.make_env() for _ in range(num_envs)]
-        self._state = np.zeros((num_envs, task.state_dim), dtype=np.float64)
-        self._contacts = np.zeros((num_envs, task.contact_dim), dtype=np.float64)
+        self.batched = has_batched if batched is None else batched
+        self.stepper: TaskStepper = (
+            BatchedStepper(task, num_envs, seed) if self.batched else GymStepper(task, num_envs, seed)
+        )
         self._active = np.zeros(num_envs, dtype=bool)
         self._native_reward = task.initial_context(1, "cpu", torch.Generator().manual_seed(0)) is None
 
@@ -122,34 +151,25 @@ class SimulatorBackend:
                 f"SimulatorBackend.reset: expected {self.num_envs} histories, got {histories.states.shape[0]}"
             )
         start = self.normalizer.denormalize_states(histories.states[:, -1].to(self.device))
-        self._state = start.cpu().numpy().astype(np.float64)
-        for i, env in enumerate(self.envs):
-            env.reset(seed=self.seed + i)
-            self.task.set_state(env, self._state[i])
+        env_ids = np.arange(self.num_envs)
+        self.stepper.reset(env_ids, [self.seed + i for i in range(self.num_envs)])
+        self.stepper.set_states(env_ids, start.cpu().numpy().astype(np.float64))
         self._active[:] = True
         return start.clone()
 
     def step(self, actions: Tensor) -> BackendStep:
         """Steps the active simulators with ``actions`` (N, A); ``extras["native_reward"]`` is the simulator's reward
         (tasks without a context only)."""
-        applied = actions.detach().cpu().numpy().astype(np.float64)
-        native = np.zeros(self.num_envs, dtype=np.float64)
-        flagged = np.zeros(self.num_envs, dtype=bool)
-        for i in np.flatnonzero(self._active):
-            obs, reward, env_terminated, _, info = self.envs[i].step(applied[i])
-            self._state[i] = self.task.state_from_env(self.envs[i], obs)
-            native[i], flagged[i] = reward, env_terminated
-            if self.task.contact_dim:
-                self._contacts[i] = info["contacts"]
-        next_state = torch.as_tensor(self._state, dtype=torch.float32, device=self.device)
-        terminated = self.task.terminated(next_state) | torch.as_tensor(flagged, device=self.device)
+        result = self.stepper.step(actions.detach().cpu().numpy().astype(np.float64), self._active)
+        next_state = torch.as_tensor(result.next_states, dtype=torch.float32, device=self.device)
+        terminated = self.task.terminated(next_state) | torch.as_tensor(result.terminated, device=self.device)
         self._active &= ~terminated.cpu().numpy()
         extras = {}
         if self._native_reward:
-            extras["native_reward"] = torch.as_tensor(native, dtype=torch.float32, device=self.device)
+            extras["native_reward"] = torch.as_tensor(result.rewards, dtype=torch.float32, device=self.device)
         contacts = None
         if self.task.contact_dim:
-            contacts = torch.as_tensor(self._contacts, dtype=torch.float32, device=self.device)
+            contacts = torch.as_tensor(result.contacts, dtype=torch.float32, device=self.device)
         return BackendStep(
             next_state=next_state,
             terminated=terminated,
@@ -159,8 +179,7 @@ class SimulatorBackend:
         )
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        self.stepper.close()
 
 
 class WorldModelBackend:

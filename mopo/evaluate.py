@@ -26,7 +26,7 @@ context=...)``, the action clipping (non-finite -> 0, then the action box, as th
 the env has not terminated; the terminating step counts).
 Termination is each backend's (the simulator: ``task.terminated``; the imagination: its configured rule plus its
 range and finiteness checks). With :class:`~mopo.dynamics.SimulatorBackend` on both sides the gap is exactly
-zero (:meth:`SimEvaluator.oracle`).
+zero (``SimEvaluator.from_world_model(..., oracle=True)``).
 
 Start states: ``num_starts`` spans of ``history`` rows drawn without replacement (seeded) from every span of the
 validation segments whose last row is not terminal. The spans need no data after the history: the data's
@@ -40,7 +40,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -58,7 +58,7 @@ from mopo.imagination import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty, resolve_penalty
 from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
-from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.config import ConfigError, ConfigFiles, from_dict, load_config, merge, replace, to_dict
 from worldmodel.data import Batch, Normalizer
 from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.metrics import read_jsonl
@@ -338,18 +338,6 @@ class SimEvaluator:
         result.behaviour = self.behaviour
         return result
 
-    @classmethod
-    def oracle(
-        cls,
-        config: SimEvalConfig,
-        imagination: ImaginationConfig,
-        world_model: LoadedWorldModel,
-        data: ImaginationData,
-        task: Task | None = None,
-    ) -> SimEvaluator:
-        """The evaluator with the simulator on both sides (its gap and state RMSE are zero)."""
-        return cls.from_world_model(config, imagination, world_model, data, task, oracle=True)
-
     def close(self) -> None:
         self.imagination.close()
         self.simulator.close()
@@ -483,6 +471,9 @@ def behaviour_summary(path: Path, horizon: int, task: Task) -> dict[str, Any] | 
 class EvaluateConfig:
     """``mopo evaluate policy=<run or policy.pt> [world_model=...] [lambda=...] [eval.horizon=160 ...]``."""
 
+    ALIASES: ClassVar[dict[str, str]] = {"lambda": "imagination.penalty_lambda"}
+    """Top-level aliases :func:`worldmodel.config.load_config` maps to their keys."""
+
     policy: str = ""
     """A TorchScript policy (``exported/policy.pt``) or a ``mopo train-policy`` run folder (its export is used, and
     its world model and imagination settings are the defaults of this config)."""
@@ -503,46 +494,22 @@ class EvaluateConfig:
     """Result JSON; empty writes ``evaluation.json`` in the policy run folder (or beside the policy file)."""
 
 
-def map_lambda_alias(data: dict[str, Any], where: str) -> dict[str, Any]:
-    """Moves a top-level ``lambda`` key (``lambda`` is a Python keyword) to ``imagination.penalty_lambda``.
+def load_evaluate_config(files: ConfigFiles = None, overrides: list[str] | None = None) -> EvaluateConfig:
+    """Defaults, then a policy run's recorded world model / imagination, then the YAML files, then ``key=value``.
 
-    Raises:
-        ConfigError: If both are given with different values, or λ is not a number >= 0.
+    The policy is the one the files and overrides name; what its run recorded sits below them, so any of it can be
+    overridden (``lambda=`` too: it maps to ``imagination.penalty_lambda`` within its own layer).
     """
-    if "lambda" not in data:
-        return data
-    data = dict(data)
-    value = data.pop("lambda")
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0 or not math.isfinite(value):
-        raise ConfigError(f"{where}: lambda={value!r}: the uncertainty penalty λ must be a finite number >= 0")
-    imagination = dict(data.get("imagination") or {})
-    if "penalty_lambda" in imagination and imagination["penalty_lambda"] != value:
-        raise ConfigError(
-            f"{where}: lambda={value} and imagination.penalty_lambda={imagination['penalty_lambda']} disagree; "
-            "give one of them"
-        )
-    imagination["penalty_lambda"] = float(value)
-    data["imagination"] = imagination
-    return data
-
-
-def load_evaluate_config(path: str | Path | None = None, overrides: list[str] | None = None) -> EvaluateConfig:
-    """Defaults, then a policy run's recorded world model / imagination, then the YAML, then ``key=value``."""
-    data = read_yaml(path) if path is not None else {}
-    where = str(path) if path is not None else "EvaluateConfig"
-    if overrides:
-        data = merge(data, parse_overrides(overrides))
-    data = map_lambda_alias(data, where)
-    policy = Path(str(data.get("policy", "")))
+    policy = load_config(EvaluateConfig, files, overrides).policy
     run = None
-    if data.get("policy") and (policy / "run.json").is_file():
-        run = json.loads((policy / "run.json").read_text())
-    elif data.get("policy") and policy.is_file():
+    if policy and (Path(policy) / "run.json").is_file():
+        run = json.loads((Path(policy) / "run.json").read_text())
+    elif policy and Path(policy).is_file():
         run = load_policy(policy)[1] or None  # an exported policy.pt carries its run's description
+    recorded = None
     if run is not None and "world_model" in run:
         recorded = {"world_model": run["world_model"], "imagination": run["config"]["imagination"]}
-        data = merge(recorded, data)
-    return from_dict(EvaluateConfig, data, where)
+    return load_config(EvaluateConfig, files, overrides, defaults=recorded)
 
 
 def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[torch.jit.ScriptModule, dict]:
@@ -585,9 +552,7 @@ def evaluate_policy(config: EvaluateConfig) -> dict[str, Any]:
     policy, metadata = load_policy(config.policy, device)
     world_model = load_world_model(config.world_model, device)
     data = load_imagination_data(world_model, device, config.data_path or None)
-    imagination = from_dict(
-        ImaginationConfig, merge(to_dict(config.imagination), {"device": str(device)}), "imagination"
-    )
+    imagination = replace(config.imagination, device=str(device))
     evaluator = SimEvaluator.from_world_model(config.eval, imagination, world_model, data)
     try:
         result = evaluator.evaluate(policy)
@@ -597,6 +562,8 @@ def evaluate_policy(config: EvaluateConfig) -> dict[str, Any]:
     result.setup["policy"] = str(config.policy)
     result.setup["policy_metadata"] = metadata
     report = result.to_dict()
+    if isinstance(evaluator.imagination, WorldModelBackend):  # imagined episode ends by cause (restarts included)
+        report["imagined"]["episode_ends"] = _json_safe(evaluator.imagination.env.episode_summary())
     policy_path = Path(config.policy)
     out = Path(config.out) if config.out else (policy_path if policy_path.is_dir() else policy_path.parent)
     if not config.out:

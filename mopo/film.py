@@ -4,11 +4,12 @@
 (validation) span of ``history + max(horizons)`` rows, warms the world model on its first ``history`` rows and
 rolls it out open-loop on the data actions (:func:`worldmodel.rollout.autoregressive_rollout`, the same rollout as
 training and ``mopo eval-wm``). Frame ``h`` shows the prediction of the state ``h`` steps after the last history
-row (``h = 0`` is that row itself) as an ANYmal-D pose:
+row (``h = 0`` is that row itself) as a robot pose, posed by the task (``Task.render_pose``; for a task that cannot
+be posed ``mopo film`` says so in one line). ANYmal-D (:meth:`~envs.anymal.AnymalTask.render_pose`):
 
 - joints at the predicted angles (``DEFAULT_JOINT_POS`` + the ``joint_pos`` slice);
-- base roll and pitch recovered from the predicted projected gravity (:func:`roll_pitch_from_gravity`); yaw is
-  not identifiable from it and not in the state, so it is zero;
+- base roll and pitch recovered from the predicted projected gravity; yaw is not identifiable from it and not in
+  the state, so it is zero;
 - the base at a common origin (x = y = 0) and at the height where the ground truth's lowest foot touches the floor,
   for both robots, so any visible deviation is joint and tilt error, not translation or heading.
 
@@ -40,7 +41,6 @@ def configure_offscreen_gl() -> None:
 configure_offscreen_gl()
 
 from dataclasses import dataclass, field  # noqa: E402  (the GL choice above must precede the mujoco import)
-from importlib import resources  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -50,8 +50,7 @@ import torch  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from envs.anymal import DEFAULT_JOINT_POS, AnymalTask  # noqa: E402
-from envs.task import make_task  # noqa: E402
+from envs.task import Task, make_task  # noqa: E402
 from mopo.dynamics import load_imagination_data  # noqa: E402
 from worldmodel.checkpoint import load_world_model  # noqa: E402
 from worldmodel.config import ConfigError, to_dict  # noqa: E402
@@ -153,47 +152,8 @@ def offscreen_rendering_available(timeout: float = 60.0) -> tuple[bool, str]:
     )
 
 
-# ----------------------------------------------------------------------------------------------------------
-# Pose math (NumPy; the inverse of the task's projected gravity)
-# ----------------------------------------------------------------------------------------------------------
-
-
-def roll_pitch_from_gravity(gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Roll and pitch (ZYX Euler, radians) of a base whose projected gravity is ``gravity`` (N, 3).
-
-    With ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body -> world) the task's projected gravity is ``R^T (0, 0, -1)`` =
-    ``(sin pitch, -cos pitch sin roll, -cos pitch cos roll)``, whatever the yaw. The vector is normalized first
-    (a predicted one is not unit length); pitch = asin(g_x), roll = atan2(-g_y, -g_z). Returns (N,), (N,).
-    """
-    gravity = np.asarray(gravity, dtype=np.float64)
-    norm = np.linalg.norm(gravity, axis=-1, keepdims=True)
-    unit = np.where(norm > 1e-9, gravity / np.maximum(norm, 1e-9), np.array([0.0, 0.0, -1.0]))
-    pitch = np.arcsin(np.clip(unit[:, 0], -1.0, 1.0))
-    roll = np.arctan2(-unit[:, 1], -unit[:, 2])
-    return roll, pitch
-
-
-def quaternion_from_roll_pitch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """MuJoCo (w, x, y, z) quaternions (N, 4) of ``Ry(pitch) Rx(roll)`` (yaw zero)."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    return np.stack([cr * cp, sr * cp, cr * sp, -sr * sp], axis=-1)
-
-
-def pose_qpos(task: AnymalTask, states: np.ndarray, heights: np.ndarray) -> np.ndarray:
-    """qpos (N, 19) of raw states (N, 45): base at (0, 0, ``heights`` (N,)), roll and pitch from the projected
-    gravity with yaw zero, joints at ``DEFAULT_JOINT_POS`` + the ``joint_pos`` slice."""
-    layout = task.layout
-    roll, pitch = roll_pitch_from_gravity(states[:, layout.projected_gravity])
-    qpos = np.zeros((len(states), task.model.nq))
-    qpos[:, 2] = heights
-    qpos[:, 3:7] = quaternion_from_roll_pitch(roll, pitch)
-    qpos[:, 7:19] = DEFAULT_JOINT_POS + states[:, layout.joint_pos]
-    return qpos
-
-
-def joint_rmse(predicted: np.ndarray, truth: np.ndarray, task: AnymalTask) -> np.ndarray:
-    """RMSE over the 12 joint angles (radians) per frame, raw states (N, 45) -> (N,)."""
+def joint_rmse(predicted: np.ndarray, truth: np.ndarray, task: Task) -> np.ndarray:
+    """RMSE over the joint angles (radians) per frame, raw states (N, D) -> (N,)."""
     part = task.layout.joint_pos
     return np.sqrt(np.mean((predicted[:, part] - truth[:, part]) ** 2, axis=-1))
 
@@ -203,30 +163,35 @@ def joint_rmse(predicted: np.ndarray, truth: np.ndarray, task: AnymalTask) -> np
 # ----------------------------------------------------------------------------------------------------------
 
 
-def film_model() -> tuple[mujoco.MjModel, int, int]:
-    """The ANYmal-D scene with a blue robot (the prediction) and a translucent, non-colliding ghost (the truth).
+def film_model(task: Task) -> tuple[mujoco.MjModel, int, int]:
+    """The task's robot scene (``task.render_model_file()``) with a blue robot (the prediction) and a translucent,
+    non-colliding ghost (the truth): the robot's first body attached again under :data:`GHOST_PREFIX`.
 
     Returns:
-        (model, qpos address of the prediction's free joint, qpos address of the ghost's free joint).
+        (model, qpos address of the prediction's root joint, qpos address of the ghost's root joint).
     """
-    path = str(resources.files("envs") / "assets" / "anymal_d.xml")
+    path = str(task.render_model_file())
     spec, ghost = mujoco.MjSpec.from_file(path), mujoco.MjSpec.from_file(path)
+    scenery = {geom.name for geom in spec.worldbody.geoms}  # the floor: part of the scene, not of the robot
     for geom in spec.geoms:
-        if geom.name != "floor":
+        if geom.name not in scenery:
             geom.rgba = PREDICTION_RGBA
     for geom in ghost.geoms:
         geom.rgba = GHOST_RGBA
         geom.contype, geom.conaffinity = 0, 0
-    spec.worldbody.add_frame().attach_body(ghost.body("base"), GHOST_PREFIX, "")
+    root = spec.joints[0].name
+    spec.worldbody.add_frame().attach_body(ghost.worldbody.first_body(), GHOST_PREFIX, "")
     spec.visual.headlight.ambient = (0.45, 0.45, 0.45)  # the MJCF's one overhead light leaves the sides dark
     spec.visual.headlight.diffuse = (0.6, 0.6, 0.6)
     model = spec.compile()
-    return model, int(model.joint("root").qposadr[0]), int(model.joint(f"{GHOST_PREFIX}root").qposadr[0])
+    return model, int(model.joint(root).qposadr[0]), int(model.joint(f"{GHOST_PREFIX}{root}").qposadr[0])
 
 
-def render_poses(predicted_qpos: np.ndarray, truth_qpos: np.ndarray, config: FilmConfig) -> np.ndarray:
-    """Renders each pair of poses (N, 19), (N, 19) in one scene. Returns (N, height, width, 3) uint8."""
-    model, predicted_adr, ghost_adr = film_model()
+def render_poses(task: Task, predicted_qpos: np.ndarray, truth_qpos: np.ndarray, config: FilmConfig) -> np.ndarray:
+    """Renders each pair of poses (N, nq), (N, nq) of ``task.render_pose`` in one scene. Returns (N, height, width,
+    3) uint8."""
+    model, predicted_adr, ghost_adr = film_model(task)
+    nq = predicted_qpos.shape[1]
     data = mujoco.MjData(model)
     option = mujoco.MjvOption()
     option.geomgroup[:] = 1  # the robot's geoms are in the collision group 3, hidden by default
@@ -240,8 +205,8 @@ def render_poses(predicted_qpos: np.ndarray, truth_qpos: np.ndarray, config: Fil
     renderer = mujoco.Renderer(model, config.height, config.width)
     try:
         for i, (predicted, truth) in enumerate(zip(predicted_qpos, truth_qpos, strict=True)):
-            data.qpos[predicted_adr : predicted_adr + 19] = predicted
-            data.qpos[ghost_adr : ghost_adr + 19] = truth
+            data.qpos[predicted_adr : predicted_adr + nq] = predicted
+            data.qpos[ghost_adr : ghost_adr + nq] = truth
             mujoco.mj_kinematics(model, data)
             camera.lookat[:] = (0.0, 0.0, 0.35)
             renderer.update_scene(data, camera, option)
@@ -308,8 +273,10 @@ def make_film(config: FilmConfig) -> dict[str, Any]:
     device = resolve_device(config.device)
     world_model = load_world_model(config.world_model, device)
     task = make_task(world_model.meta.task)
-    if not isinstance(task, AnymalTask):
-        raise ConfigError(f"film: posing is implemented for the ANYmal-D task, the world model is {task.name!r}")
+    try:
+        task.render_model_file()
+    except NotImplementedError as error:
+        raise ConfigError(f"film: {error}; film a world model of a task that can be posed, e.g. anymal") from error
     data = load_imagination_data(world_model, device, config.data_path or None)
     steps = max(config.horizons)
     starts = data.val.long_horizon_starts(config.history, max(steps, 1))
@@ -328,11 +295,9 @@ def make_film(config: FilmConfig) -> dict[str, Any]:
         rolled = open_loop(world_model.model, span.states, span.actions, config.history, steps)
         predicted[1:] = normalizer.denormalize_states(rolled).cpu().double().numpy()
     truth = truth[config.history - 1 : config.history + steps]  # (steps + 1, D): row h is h steps ahead
-    heights = task.physics_from_states(truth)[0][:, 2]
     shown = list(config.horizons) if not config.video else list(range(steps + 1))
-    frames = render_poses(
-        pose_qpos(task, predicted[shown], heights[shown]), pose_qpos(task, truth[shown], heights[shown]), config
-    )
+    truth_qpos = task.render_pose(truth[shown])
+    frames = render_poses(task, task.render_pose(predicted[shown], reference=truth[shown]), truth_qpos, config)
     rmse = joint_rmse(predicted, truth, task)
     index = {h: i for i, h in enumerate(shown)}
     strip = frames[[index[h] for h in config.horizons]]

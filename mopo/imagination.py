@@ -22,12 +22,15 @@ One step, for all N envs at once (:meth:`ImaginationEnv.step` runs these as name
    streams, ``sample`` a sample of the drawn member's Gaussian, which then *is* that member's stream state (its
    trajectory goes on from the sample; the other streams from their means). With one stream the observed state
    is what the model is fed next (``random_head``: the drawn member's mean; ``mean``; ``sample``).
-3. guard: a non-finite observed state or u keeps the current state, sets u to 0 and terminates (``nonfinite``);
-   a finite state outside the data's range (per dim ``[min - m w, max + m w]``, ``w = max(max - min, std)``,
-   ``m = config.range_margin``) terminates (``out_of_range``). Observed and stream states are clamped into that
-   range, so PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
-4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step; contacts are
-   ``sigmoid(mean over members of the contact logits) > 0.5``; then the context advances.
+3. guard: a non-finite observed state or u keeps the current state and terminates (``nonfinite``); a finite state
+   outside the data's range (per dim ``[min - m w, max + m w]``, ``w = max(max - min, std)``,
+   ``m = config.range_margin``) terminates (``out_of_range``). Either way the rejected prediction's u is not used:
+   u is set to the penalty's bound ``max_penalty_ratio * u_ref`` (leaving the data costs as much as the most
+   uncertain accepted step; 0 where there is no u_ref). Observed and stream states are clamped into that range, so
+   PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
+4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step, the penalty
+   bounded by ``lambda * max_penalty_ratio`` (``mopo/penalty.py``); contacts are ``sigmoid(mean over members of the
+   contact logits) > 0.5``; then the context advances.
 5. terminate: ``task`` = ``task.terminated(s')``, ``learned`` = the termination head (mean logit > 0), ``either``.
 6. truncate: a time-out (``extras["time_outs"]``, PPO bootstraps it) at ``config.horizon`` steps, or at the first
    step with ``u > kappa * u_ref`` (``config.truncate_kappa``).
@@ -44,6 +47,7 @@ Host synchronisation: one device-to-host transfer per step, the indices of the e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,7 +91,7 @@ class GuardedStep:
     Attributes:
         next_state: Raw observed next state, clamped into range. Shape: (N, D).
         fed: Normalized member-stream states, clamped (E, N, D), or None with one stream.
-        uncertainty_per_env: u, 0 where non-finite. Shape: (N,).
+        uncertainty_per_env: u; the penalty's bound where the guard rejected the prediction. Shape: (N,).
         finite: Observed state and u are finite. Shape: (N,) bool.
         in_range: The observed state is inside the data's range. Shape: (N,) bool.
     """
@@ -143,6 +147,8 @@ class ImaginationEnv(VecEnv):
         self.max_episode_length = config.horizon
         self.num_members = self.model.num_members
         self.penalty: UncertaintyPenalty = resolve_penalty(config, world_model, windows)
+        bound = self.penalty.max_uncertainty
+        self._rejected_uncertainty = bound if math.isfinite(bound) else 0.0
 
         self.action_low, self.action_high = task.action_bounds(self.device)
         if state_bounds is None:
@@ -204,7 +210,8 @@ class ImaginationEnv(VecEnv):
               head's flags (only for a model with one);
             - ``log``: batch means ``/imagination/raw_reward``, ``penalty``, ``reward``,
               ``batch_mean_uncertainty_<estimator>`` and ``batch_mean_uncertainty_over_u_ref``; this step's ended
-              episodes by cause (:data:`END_CAUSES`) and ``time_outs`` (both kinds), counts; and over the episodes
+              episodes by cause (:data:`END_CAUSES`), ``time_outs`` (both kinds) and ``penalty_clipped`` (accepted envs
+              whose u exceeded the penalty's bound), counts; and over the episodes
               that ended at this step, ``episode_length``, ``episode_raw_return``, ``episode_penalty`` (tensors).
 
         Raises:
@@ -277,12 +284,14 @@ class ImaginationEnv(VecEnv):
         return sample, None if streams is None else streams.scatter(0, index, sample.unsqueeze(0))
 
     def _guard(self, state: Tensor, observed: Tensor, fed: Tensor | None, uncertainty: Tensor) -> GuardedStep:
-        """Non-finite -> current state and u = 0; clamps observed and stream states into the data's range."""
+        """Non-finite -> current state; rejected (non-finite or out of range) -> u at the penalty's bound; clamps
+        observed and stream states into the data's range."""
         next_state = self.normalizer.denormalize_states(observed)
         finite = torch.isfinite(next_state).all(dim=-1) & torch.isfinite(uncertainty)
         next_state = torch.where(finite.unsqueeze(-1), next_state, state)
-        uncertainty = torch.where(finite, uncertainty, torch.zeros_like(uncertainty))
         in_range = ((next_state >= self.state_low) & (next_state <= self.state_high)).all(dim=-1)
+        rejected = torch.full_like(uncertainty, self._rejected_uncertainty)
+        uncertainty = torch.where(finite & in_range, uncertainty, rejected)
         next_state = torch.clamp(next_state, self.state_low, self.state_high)
         if fed is not None:
             fed = torch.clamp(torch.where(finite.view(1, -1, 1), fed, self.rollout.fed), self._fed_low, self._fed_high)
@@ -330,6 +339,7 @@ class ImaginationEnv(VecEnv):
             f"{LOG_PREFIX}reward": (raw_reward - penalty).mean(),
             f"{LOG_PREFIX}batch_mean_uncertainty_{self.config.uncertainty}": uncertainty.mean(),
             f"{LOG_PREFIX}time_outs": time_outs.sum().float(),
+            f"{LOG_PREFIX}penalty_clipped": self.penalty.clipped(uncertainty).sum().float(),
         }
         relative = self.penalty.relative(uncertainty)
         if relative is not None:

@@ -13,6 +13,9 @@ from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import ConfigError
 from worldmodel.uncertainty import Estimator
 
+MAX_PENALTY_RATIO = 100.0
+"""Default bound of u / u_ref inside the penalty (mopo/penalty.py says why 100)."""
+
 UncertaintyKind = Estimator
 PredictionKind = Literal["random_head", "mean", "sample"]
 TerminationKind = Literal["task", "learned", "either"]
@@ -40,6 +43,9 @@ class ImaginationConfig:
     reference_step: int = 2
     """Forecast step of u_ref when it is a validation or measured value (not a calibrated threshold T); 2 is the
     paper's anchor."""
+    max_penalty_ratio: float = MAX_PENALTY_RATIO
+    """u enters the penalty clipped at ``max_penalty_ratio * u_ref`` (:mod:`mopo.penalty` says why 100), so PPO never
+    sees an unbounded reward from a model whose predictions explode."""
     truncate_kappa: float | None = None
     """kappa: an imagined episode ends as a time-out (PPO bootstraps it) at the first step whose u exceeds
     ``kappa * u_ref``; None (default) never truncates on uncertainty."""
@@ -77,10 +83,14 @@ class ImaginationConfig:
             (self.history >= 2, f"history must be >= 2 (at least one warm-up pair), got {self.history}"),
             (
                 math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0,
-                f"penalty_lambda must be finite and >= 0, got {self.penalty_lambda}",
+                f"penalty_lambda: λ must be a finite number >= 0, got {self.penalty_lambda}",
             ),
             (self.reference_step >= 1, f"reference_step must be a forecast step >= 1, got {self.reference_step}"),
             (kappa is None or kappa > 0, f"truncate_kappa must be > 0 or null (off), got {kappa}"),
+            (
+                math.isfinite(self.max_penalty_ratio) and self.max_penalty_ratio > 0,
+                f"max_penalty_ratio must be a finite number > 0, got {self.max_penalty_ratio}",
+            ),
             (self.range_margin >= 0, f"range_margin must be >= 0 (inf disables), got {self.range_margin}"),
         ]
         for ok, message in checks:

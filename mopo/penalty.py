@@ -14,18 +14,28 @@ MOPO's ``max_std`` estimator is normalized consistently: there is no recorded ma
 is measured on the world model's windows with the same rollout and at the same forecast step as a measured
 disagreement u_ref (:func:`worldmodel.reference.measure_batch_uncertainty`).
 
+The penalty is bounded: u enters it clipped at ``max_penalty_ratio * u_ref`` (:data:`MAX_PENALTY_RATIO` = 100 by
+default), so one step costs at most ``lambda * max_penalty_ratio`` (normalized). 100 because honest rollouts stay
+far below it (the trainer's truncation stops at u = T, ratio 1, and uncertainty time-outs use kappa of a few), while
+a world model whose predictions explode (finite, but 1e30 apart) would otherwise hand PPO penalties of 1e33 whose
+returns and value targets swamp every other signal. A step at the bound is still 100x worse than one at the
+calibrated uncertainty, so the ordering PPO learns from is kept. Without u_ref (a raw penalty where none could be
+found) u is not clipped.
+
 Uncertainty truncation (``truncate_kappa`` = kappa) ends an imagined episode as a time-out at the first step
 with ``u > kappa * u_ref`` (:attr:`UncertaintyPenalty.truncation_threshold`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from torch import Tensor
 
-from mopo.imagination_config import ImaginationConfig, PenaltyMode
+from mopo.imagination_config import MAX_PENALTY_RATIO, ImaginationConfig, PenaltyMode
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import ConfigError
 from worldmodel.data import WindowData
@@ -43,6 +53,7 @@ class UncertaintyPenalty:
         estimator: The estimator of u (``disagreement`` or ``max_std``).
         reference: u_ref; required for ``normalized`` and for truncation, recorded when present.
         truncate_kappa: kappa of uncertainty truncation, or None.
+        max_penalty_ratio: u is clipped at ``max_penalty_ratio * u_ref`` inside the penalty (finite, > 0).
     """
 
     penalty_lambda: float
@@ -50,8 +61,13 @@ class UncertaintyPenalty:
     estimator: Estimator = "disagreement"
     reference: ReferenceUncertainty | None = None
     truncate_kappa: float | None = None
+    max_penalty_ratio: float = MAX_PENALTY_RATIO
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_penalty_ratio) and self.max_penalty_ratio > 0):
+            raise ValueError(
+                f"UncertaintyPenalty: max_penalty_ratio must be finite and > 0, got {self.max_penalty_ratio}"
+            )
         if self.reference is None and (self.mode == "normalized" or self.truncate_kappa is not None):
             raise ValueError("UncertaintyPenalty: a normalized penalty or truncation needs the reference u_ref")
         if self.reference is not None and self.reference.estimator != self.estimator:
@@ -76,9 +92,23 @@ class UncertaintyPenalty:
         assert self.reference is not None  # checked in __post_init__
         return self.truncate_kappa * self.reference.value
 
+    @property
+    def max_uncertainty(self) -> float:
+        """The bound on u inside the penalty, ``max_penalty_ratio * u_ref`` (units of u); inf without u_ref."""
+        return math.inf if self.reference is None else self.max_penalty_ratio * self.reference.value
+
+    @property
+    def max_penalty(self) -> float:
+        """The largest penalty of one step: ``scale * max_uncertainty`` (``lambda * max_penalty_ratio`` normalized)."""
+        return 0.0 if self.penalty_lambda == 0 else self.scale * self.max_uncertainty
+
+    def clipped(self, uncertainty_per_env: Tensor) -> Tensor:
+        """Where u exceeds :attr:`max_uncertainty` (bool, same shape)."""
+        return uncertainty_per_env > self.max_uncertainty
+
     def __call__(self, uncertainty_per_env: Tensor) -> Tensor:
-        """The penalty of every env (or step): same shape as ``uncertainty_per_env``."""
-        return self.scale * uncertainty_per_env
+        """The penalty of every env (or step), ``scale * min(u, max_uncertainty)``: same shape as the input."""
+        return self.scale * torch.clamp(uncertainty_per_env, max=self.max_uncertainty)
 
     def relative(self, uncertainty_per_env: Tensor) -> Tensor | None:
         """u / u_ref (dimensionless), or None without a reference."""
@@ -96,6 +126,8 @@ class UncertaintyPenalty:
             "u_ref_source": None if self.reference is None else self.reference.to_dict(),
             "truncate_kappa": self.truncate_kappa,
             "truncation_threshold": self.truncation_threshold,
+            "max_penalty_ratio": self.max_penalty_ratio,
+            "max_penalty": self.max_penalty,
         }
 
 
@@ -115,5 +147,10 @@ def resolve_penalty(
             raise
         reference = None  # a raw penalty without truncation needs no u_ref; it is only recorded when found
     return UncertaintyPenalty(
-        config.penalty_lambda, config.penalty, config.uncertainty, reference, config.truncate_kappa
+        config.penalty_lambda,
+        config.penalty,
+        config.uncertainty,
+        reference,
+        config.truncate_kappa,
+        config.max_penalty_ratio,
     )

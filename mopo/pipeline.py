@@ -26,6 +26,7 @@ from envs.collect import CollectConfig, collect
 from mopo.compare import Cell, compare_cells
 from mopo.report import comparison_section
 from mopo.sweep import cell_name, load_sweep_config, run_sweep
+from mopo.variants import Variant, VariantSpec, as_variant
 from worldmodel.config import ConfigError, load_config, to_dict
 from worldmodel.dataset import DatasetError, TrajectoryDataset
 from worldmodel.evaluate import EvalConfig, evaluate_runs
@@ -34,6 +35,12 @@ from worldmodel.trainer import TrainConfig, Trainer
 
 ProgressCallback = Callable[[str, dict[str, Any]], None]
 """Receives ``(stage, info)``: the stage name and that stage's own progress dict."""
+
+
+def _ant_quick(variant: str) -> Variant:
+    """The quick Ant world model of a truncation variant, named as its cells always were."""
+    files = ["configs/ant/wm.yaml", f"configs/wm/{variant}.yaml", "configs/ant/wm_quick.yaml"]
+    return Variant(f"wm_{variant}_quick", files)
 
 
 @dataclass
@@ -46,13 +53,14 @@ class PipelineConfig:
     """``mopo collect`` config."""
     collect_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the collect config."""
-    world_model: str = "configs/ant/wm_adaptive_quick.yaml"
-    """``mopo train-wm`` config (the paper's method: adaptive anchor@2)."""
+    world_model: VariantSpec = field(default_factory=lambda: _ant_quick("adaptive"))
+    """``mopo train-wm`` config(s) of the paper's method (adaptive anchor@2), named as a comparison variant
+    (:data:`mopo.variants.VariantSpec`: a file, files stacked in order, or ``{name, config}``)."""
     world_model_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the world-model config."""
-    baseline_world_model: str = "configs/ant/wm_fixed32_quick.yaml"
-    """``mopo train-wm`` config of the reference the report compares the world model with (fixed-32), trained on
-    the same data with the same seed; empty skips the comparison."""
+    baseline_world_model: VariantSpec = field(default_factory=lambda: _ant_quick("fixed32"))
+    """``mopo train-wm`` config(s) of the reference the report compares the world model with (fixed-32), trained on
+    the same data with the same seed, as ``world_model``; empty skips the comparison."""
     baseline_world_model_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the baseline's config."""
     compare_seeds: int = 1
@@ -66,16 +74,16 @@ class PipelineConfig:
     """Open-loop steps of the world model's long-horizon RMSE (the imagination depth)."""
 
     def __post_init__(self) -> None:
-        baseline = ("baseline_world_model",) if self.baseline_world_model else ()
-        for name in ("collect", "world_model", "sweep", *baseline):
+        for name in ("collect", "sweep"):
             if not Path(getattr(self, name)).is_file():
                 raise ConfigError(f"pipeline.{name}: config file {getattr(self, name)} does not exist")
         if self.compare_seeds < 1:
             raise ConfigError(f"pipeline.compare_seeds must be >= 1, got {self.compare_seeds}")
-        if self.baseline_world_model and Path(self.baseline_world_model).stem == Path(self.world_model).stem:
+        name = as_variant(self.world_model).name  # also checks that its files exist
+        if self.baseline_world_model and as_variant(self.baseline_world_model).name == name:
             raise ConfigError(
-                f"pipeline: world_model and baseline_world_model share the name {Path(self.world_model).stem}, "
-                "which names them in the comparison; rename one of the files"
+                f"pipeline: world_model and baseline_world_model share the name {name}, which names them in the "
+                "comparison; give one of them a name:"
             )
 
 
@@ -114,10 +122,16 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
     record("collect_s", start, ran)
 
     start = time.perf_counter()
+    world_model = as_variant(config.world_model)
     wm_config = load_config(
         TrainConfig,
-        config.world_model,
-        [*config.world_model_overrides, f"data.path={dataset_path}", f"run_dir={out / 'world_model'}"],
+        world_model.files,
+        [
+            *world_model.overrides,
+            *config.world_model_overrides,
+            f"data.path={dataset_path}",
+            f"run_dir={out / 'world_model'}",
+        ],
     )
     trainer = Trainer(wm_config, progress=report("world_model"))
     trainer.resume_if_possible()
@@ -172,19 +186,20 @@ def comparison_cells(config: PipelineConfig, out: Path, dataset_path: Path, seed
     """The baseline and the world model for each comparison seed: at the world model's own seed they are
     ``world_model_baseline/`` and ``world_model/`` (the one the sweep uses), further seeds train in ``compare/``."""
     data = f"data.path={dataset_path}"
+    baseline, world_model = as_variant(config.baseline_world_model), as_variant(config.world_model)
     variants = [
-        (config.baseline_world_model, (*config.baseline_world_model_overrides, data), out / "world_model_baseline"),
-        (config.world_model, (*config.world_model_overrides, data), out / "world_model"),
+        (baseline, (*baseline.overrides, *config.baseline_world_model_overrides, data), out / "world_model_baseline"),
+        (world_model, (*world_model.overrides, *config.world_model_overrides, data), out / "world_model"),
     ]
     return [
         Cell(
-            Path(path).stem,
-            path,
+            variant.name,
+            tuple(variant.files),
             seed + offset,
-            run_dir if offset == 0 else out / "compare" / f"{Path(path).stem}_seed{seed + offset}",
+            run_dir if offset == 0 else out / "compare" / f"{variant.name}_seed{seed + offset}",
             overrides,
         )
-        for path, overrides, run_dir in variants
+        for variant, overrides, run_dir in variants
         for offset in range(config.compare_seeds)
     ]
 

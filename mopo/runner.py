@@ -15,12 +15,16 @@ the train config names (``algorithm.class_name``). :class:`MopoPPO` therefore ti
 ``compute_returns``, rsl-rl's own split) and the update (``compute_returns`` to the end of ``update``) and hands
 an :class:`UpdateRecord` to its listeners at the end of ``update``. 6.x's ``iteration_callbacks`` are called at the
 same point (right after ``update``) but do not exist in 5.x; the algorithm serves both majors with one code path.
-The checkpoint's ``iter`` is written so that rsl-rl's ``load`` resumes at the right index on either major
-(:func:`~mopo.rsl_compat.checkpoint_iteration`); nothing else differs.
+After every update the losses and the actor's and critic's parameters are checked: a NaN or an infinity stops the
+run with :class:`~worldmodel.errors.NonFiniteTrainingError` (iteration and term named) before that iteration is
+logged, evaluated or checkpointed, so the last checkpoint on disk is the last good one; :meth:`MopoRunner.save`
+refuses non-finite parameters too. The checkpoint's ``iter`` is written so that rsl-rl's ``load`` resumes at the
+right index on either major (:func:`~mopo.rsl_compat.checkpoint_iteration`); nothing else differs.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,6 +38,7 @@ from tensordict import TensorDict
 from torch.utils.tensorboard import SummaryWriter
 
 from mopo.rsl_compat import checkpoint_iteration, update_losses
+from worldmodel.errors import NonFiniteTrainingError, name_some, nonfinite_parameters
 from worldmodel.io import atomic_write
 from worldmodel.metrics import MetricLogger
 
@@ -165,7 +170,12 @@ class MopoRunner(OnPolicyRunner):
         return infos
 
     def save(self, path: str, infos: dict | None = None) -> None:
-        """rsl-rl's ``save`` with ``iter`` such that ``load`` resumes after :attr:`iterations_done` on any major."""
+        """rsl-rl's ``save`` with ``iter`` such that ``load`` resumes after :attr:`iterations_done` on any major.
+
+        Raises:
+            NonFiniteTrainingError: If a parameter is NaN or infinite (nothing is written).
+        """
+        self.require_finite(f"{path} not written")
         saved = self.alg.save()
         saved["iter"] = checkpoint_iteration(self.iterations_done)
         saved["infos"] = infos
@@ -189,6 +199,10 @@ class MopoRunner(OnPolicyRunner):
         try:
             if total_iterations > self.iterations_done:
                 self.learn(total_iterations - self.iterations_done, init_at_random_ep_len=init_at_random_ep_len)
+        except RuntimeError as error:  # e.g. torch's Normal refusing a NaN std while acting
+            if isinstance(error, NonFiniteTrainingError) or not self.nonfinite_parameters():
+                raise
+            self._diverged(self.iterations_done + 1, [], f" ({error})")
         finally:
             self._hooks = None
             writer = getattr(self.logger, "writer", None)  # 5.0 creates the attribute in learn() only
@@ -196,7 +210,43 @@ class MopoRunner(OnPolicyRunner):
                 writer.close()  # rsl-rl stops only its own LogWriter subclasses, not TensorBoard's
         return self._summary
 
+    def nonfinite_parameters(self) -> list[str]:
+        """Names (``actor.``/``critic.`` prefixed) of the PPO parameters that hold a NaN or an infinity."""
+        return [f"actor.{name}" for name in nonfinite_parameters(self.alg.actor)] + [
+            f"critic.{name}" for name in nonfinite_parameters(self.alg.critic)
+        ]
+
+    def require_finite(self, what: str) -> None:
+        """Raises NonFiniteTrainingError (message starting with ``what``) when a PPO parameter is NaN or infinite."""
+        bad = self.nonfinite_parameters()
+        if bad:
+            raise NonFiniteTrainingError(
+                f"{what}: the policy's parameters {name_some(bad)} are not finite after {self.iterations_done} PPO "
+                "iterations; lower ppo.learning_rate or check the PPO config"
+            )
+
+    def _check_finite(self, record: UpdateRecord) -> None:
+        """Raises NonFiniteTrainingError naming the iteration, the losses and parameters that are NaN or infinite."""
+        bad_losses = [f"policy/loss_{name}" for name, value in record.losses.items() if not math.isfinite(value)]
+        if bad_losses or self.nonfinite_parameters():
+            self._diverged(self.iterations_done + 1, bad_losses)
+
+    def _diverged(self, iteration: int, bad_losses: list[str], detail: str = "") -> None:
+        bad_params = self.nonfinite_parameters()
+        found = [f"non-finite {', '.join(bad_losses)}"] if bad_losses else []
+        if bad_params:
+            found.append(f"non-finite parameters {name_some(bad_params)}")
+        checkpoint = self._hooks.checkpoint if self._hooks is not None else None
+        kept = (
+            f"the last good checkpoint {checkpoint} is kept" if checkpoint and checkpoint.exists() else "no checkpoint"
+        )
+        raise NonFiniteTrainingError(
+            f"PPO diverged at iteration {iteration}: {'; '.join(found)}{detail}; nothing of it was written "
+            f"({kept}); lower ppo.learning_rate or check the PPO config and the imagination's rewards"
+        )
+
     def _end_iteration(self, record: UpdateRecord) -> None:
+        self._check_finite(record)  # a diverged iteration never counts as done
         self.iterations_done += 1
         hooks = self._hooks
         if hooks is None:  # a plain learn() call: no hooks to serve

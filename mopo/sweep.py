@@ -18,10 +18,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from mopo.evaluate import EvaluateConfig, SimEvalConfig, evaluate_policy, map_lambda_alias
+from mopo.evaluate import EvaluateConfig, SimEvalConfig, evaluate_policy
 from mopo.report import write_sweep_report
 from mopo.train import MopoConfig, train_policy
-from worldmodel.config import ConfigError, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.config import ConfigError, ConfigFiles, config_data, from_dict, replace, to_dict
 from worldmodel.io import atomic_write_json, provenance
 
 
@@ -50,21 +50,16 @@ class SweepConfig:
 SWEEP_KEYS = {f.name for f in fields(SweepConfig)}
 
 
-def load_sweep_config(
-    path: str | Path | None = None, overrides: list[str] | None = None
-) -> tuple[SweepConfig, MopoConfig]:
-    """Splits one config (file + overrides) into the sweep grid and the per-cell MOPO-PPO config.
+def load_sweep_config(files: ConfigFiles = None, overrides: list[str] | None = None) -> tuple[SweepConfig, MopoConfig]:
+    """Splits one config (files + overrides, layered as in :func:`~worldmodel.config.load_config`, with
+    ``MopoConfig``'s aliases) into the sweep grid and the per-cell MOPO-PPO config.
 
     Raises:
         ConfigError: On unknown keys or bad values in either part.
     """
-    data = read_yaml(path) if path is not None else {}
-    if overrides:
-        data = merge(data, parse_overrides(overrides))
-    where = str(path) if path is not None else "SweepConfig"
+    data, where = config_data(SweepConfig, files, overrides, aliases=MopoConfig.ALIASES)
     sweep = from_dict(SweepConfig, {k: v for k, v in data.items() if k in SWEEP_KEYS}, where)
-    cell = map_lambda_alias({k: v for k, v in data.items() if k not in SWEEP_KEYS}, where)
-    return sweep, from_dict(MopoConfig, cell, where)
+    return sweep, from_dict(MopoConfig, {k: v for k, v in data.items() if k not in SWEEP_KEYS}, where)
 
 
 def cell_name(penalty_lambda: float, seed: int) -> str:
@@ -74,11 +69,8 @@ def cell_name(penalty_lambda: float, seed: int) -> str:
 
 def cell_config(base: MopoConfig, sweep: SweepConfig, penalty_lambda: float, seed: int) -> MopoConfig:
     """The ``train-policy`` config of one cell: the base with λ, seed and run folder set."""
-    data = to_dict(base)
-    data["imagination"]["penalty_lambda"] = float(penalty_lambda)
-    data["seed"] = seed
-    data["run_dir"] = str(Path(sweep.sweep_dir) / "cells" / cell_name(penalty_lambda, seed))
-    return from_dict(MopoConfig, data, f"sweep cell {cell_name(penalty_lambda, seed)}")
+    run_dir = str(Path(sweep.sweep_dir) / "cells" / cell_name(penalty_lambda, seed))
+    return replace(base, imagination={"penalty_lambda": float(penalty_lambda)}, seed=seed, run_dir=run_dir)
 
 
 ProgressCallback = Callable[[dict[str, Any]], None]

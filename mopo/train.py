@@ -2,7 +2,8 @@
 
 ``mopo train-policy --config configs/ant/mopo.yaml world_model=runs/wm lambda=1.0`` trains rsl-rl's
 ``OnPolicyRunner`` on an :class:`~mopo.imagination.ImaginationEnv`. ``lambda`` is accepted as an alias of
-``imagination.penalty_lambda`` (a dataclass field cannot be named after the Python keyword).
+``imagination.penalty_lambda`` (a dataclass field cannot be named after the Python keyword; ``MopoConfig.ALIASES``,
+mapped by :func:`worldmodel.config.load_config`).
 
 The run is one ``learn`` of :class:`~mopo.runner.MopoRunner` (rsl-rl's ``OnPolicyRunner`` with per-iteration
 hooks; rsl-rl is not forked). Every ``sim_eval_interval`` iterations and after the last, the policy is evaluated in
@@ -35,7 +36,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import onnx
 import torch
@@ -46,12 +47,12 @@ from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runne
 from envs.task import Task, make_task
 from envs.vec_env import VecEnvWrapper
 from mopo.dynamics import load_imagination_data
-from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator, map_lambda_alias
+from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator
 from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
 from mopo.rsl_compat import onnx_module
 from mopo.runner import MOPO_PPO, MopoRunner, RunnerHooks
 from worldmodel.checkpoint import load_world_model
-from worldmodel.config import ConfigError, changed_keys, from_dict, merge, parse_overrides, read_yaml, to_dict
+from worldmodel.config import ConfigError, changed_keys, replace, to_dict, upgrade
 from worldmodel.io import (
     atomic_write,
     atomic_write_json,
@@ -59,6 +60,7 @@ from worldmodel.io import (
     resolve_device,
     seed_everything,
 )
+from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
 
 ProgressCallback = Callable[[dict[str, Any]], None]
@@ -67,6 +69,9 @@ ProgressCallback = Callable[[dict[str, Any]], None]
 @dataclass
 class MopoConfig:
     """A MOPO-PPO run (``mopo train-policy``); ``lambda=`` is an alias of ``imagination.penalty_lambda``."""
+
+    ALIASES: ClassVar[dict[str, str]] = {"lambda": "imagination.penalty_lambda"}
+    """Top-level aliases :func:`worldmodel.config.load_config` maps to their keys."""
 
     world_model: str = ""
     """World-model run folder or ``checkpoint.pt`` (from ``mopo train-wm``); required."""
@@ -133,26 +138,9 @@ RESUMABLE_CHANGES = ("iterations", "run_dir", "device", "resume", "tensorboard",
 """Config keys that may differ between a checkpoint and the run resuming it (prefixes)."""
 
 
-def load_mopo_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MopoConfig:
-    """Defaults, then the YAML at ``path``, then ``key=value`` overrides; ``lambda`` maps to the penalty λ.
-
-    Raises:
-        ConfigError: On unknown keys, bad values, λ < 0, or ``lambda`` and ``imagination.penalty_lambda`` disagreeing.
-    """
-    data = read_yaml(path) if path is not None else {}
-    where = str(path) if path is not None else "MopoConfig"
-    if path is not None:
-        data = map_lambda_alias(data, where)
-    if overrides:
-        data = merge(data, map_lambda_alias(parse_overrides(overrides), "overrides"))
-        where += " + overrides"
-    return from_dict(MopoConfig, data, where)
-
-
 def imagination_config(config: MopoConfig, device: torch.device) -> ImaginationConfig:
     """The imagined env's effective config: this run's seed and device (derived here, once)."""
-    changes = {"seed": config.seed, "device": str(device)}
-    return from_dict(ImaginationConfig, merge(to_dict(config.imagination), changes), "imagination")
+    return replace(config.imagination, seed=config.seed, device=str(device))
 
 
 class RolloutStatsVecEnv(VecEnvWrapper):
@@ -209,6 +197,7 @@ def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path
 
 
 def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> None:
+    saved = upgrade(MopoConfig, saved)  # a run saved before a key was renamed (e.g. ppo.schedule) still resumes
     changed = [key for key in changed_keys(saved, to_dict(config), RESUMABLE_CHANGES) if key != "imagination.device"]
     if changed:
         raise ConfigError(
@@ -275,8 +264,17 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     Raises:
         ConfigError: On an empty or missing world model, or a run folder that cannot be resumed.
         FileExistsError: If ``run_dir`` holds a checkpoint and ``resume`` is false.
+        FolderLockedError: If another process trains into ``run_dir``.
+        NonFiniteTrainingError: If PPO's losses or parameters become non-finite (the last checkpoint is kept).
     """
     run_dir, checkpoint = _check_run_dir(config)
+    with FolderLock(run_dir, "train-policy"):  # one run per folder, from its first write to the export
+        return _train_policy_locked(config, run_dir, checkpoint, progress)
+
+
+def _train_policy_locked(
+    config: MopoConfig, run_dir: Path, checkpoint: Path, progress: ProgressCallback | None
+) -> dict[str, Any]:
     device = resolve_device(config.device)
     world_model = load_world_model(config.world_model, device)
     if config.torch_threads > 0:
@@ -319,6 +317,7 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     if evaluator is not None:
         evaluator.close()
 
+    runner.require_finite(f"{run_dir / 'exported'} not written")  # never a NaN policy file
     exports = export_policy(runner, run_dir / "exported", _export_metadata(description, summary.iterations, task))
     return {
         "run_dir": str(run_dir),

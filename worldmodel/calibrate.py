@@ -24,10 +24,11 @@ from worldmodel.trainer import TrainConfig, Trainer
 
 @dataclass
 class CalibrateConfig:
-    """``mopo calibrate --config configs/ant/calibrate_quick.yaml``."""
+    """``mopo calibrate --config configs/ant/calibrate.yaml --config configs/ant/calibrate_quick.yaml``."""
 
-    train_config: str = ""
-    """A ``train-wm`` YAML whose model, data and warm-up lengths are calibrated (its main phase is skipped)."""
+    train_config: str | list[str] = ""
+    """The ``train-wm`` YAML, or the YAMLs stacked in order, whose model, data and warm-up lengths are calibrated
+    (its main phase is skipped)."""
     train_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides applied to that config."""
     seeds: int = 3
@@ -41,7 +42,10 @@ class CalibrateConfig:
 
     def __post_init__(self) -> None:
         if not self.train_config:
-            raise ConfigError("calibrate: train_config is empty; pass a train-wm YAML, e.g. configs/ant/wm_quick.yaml")
+            raise ConfigError(
+                "calibrate: train_config is empty; pass the train-wm YAMLs to stack, e.g. "
+                "[configs/ant/wm.yaml, configs/wm/fixed32.yaml]"
+            )
         if self.seeds < 1:
             raise ConfigError(f"calibrate: seeds must be >= 1 (the paper uses >= 3), got {self.seeds}")
         if not self.anchors or any(k < 1 for k in self.anchors):
@@ -62,14 +66,14 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
         run_dir = Path(config.run_dir) / f"seed_{seed}"
         overrides = [*config.train_overrides, f"seed={seed}", f"run_dir={run_dir}"]
         train_config = load_config(TrainConfig, config.train_config, overrides)
-        schedule = train_config.schedule
+        schedule = train_config.truncation
         warmup = schedule.warmup_single_iterations + schedule.warmup_full_iterations
         if schedule.mode == "rwmu" or schedule.warmup_full_iterations == 0:
             raise ConfigError(
                 f"calibrate: {config.train_config} has no full-horizon warm-up (mode={schedule.mode}, "
                 f"warmup_full_iterations={schedule.warmup_full_iterations}); anchor@k is measured there"
             )
-        overrides += [f"schedule.iterations={warmup}", "schedule.mode=fixed"]
+        overrides += [f"truncation.iterations={warmup}", "truncation.mode=fixed"]
         train_config = load_config(TrainConfig, config.train_config, overrides)
         trainer = Trainer(train_config, progress=progress)
         trainer.resume_if_possible()
@@ -87,7 +91,7 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
         "source": dataset_source(trainer.dataset),
         "per_run": per_run,
         "runs": runs,
-        "warmup": [train_config.schedule.warmup_single_iterations, train_config.schedule.warmup_full_iterations],
+        "warmup": [train_config.truncation.warmup_single_iterations, train_config.truncation.warmup_full_iterations],
         "calibrate_config": to_dict(config),
         "versions": versions(),
     }

@@ -13,16 +13,21 @@ from typing import Any
 
 import torch
 
-from worldmodel.config import ConfigError, from_dict
+from worldmodel.config import ConfigError, from_dict, upgrade
 from worldmodel.data import Normalizer
 from worldmodel.dataset import DatasetMeta
+from worldmodel.errors import name_some, nonfinite_parameters
 from worldmodel.model import ModelConfig, WorldModel
 
 CHECKPOINT_FORMAT = 2
 
 
 def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
-    """Reads a world-model checkpoint with a clear error for a missing or unreadable file."""
+    """Reads a world-model checkpoint with a clear error for a missing or unreadable file.
+
+    Its training config comes back in today's key names (:func:`worldmodel.config.upgrade`), whatever version of
+    the package wrote it.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"world-model checkpoint {path} does not exist; train one with mopo train-wm")
@@ -32,7 +37,9 @@ def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
         raise ConfigError(f"world-model checkpoint {path} cannot be read ({error}); it may be truncated") from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: not a world-model checkpoint of this package (format {CHECKPOINT_FORMAT})")
-    return state
+    from worldmodel.trainer import TrainConfig  # here, not at the top: worldmodel.trainer imports this module
+
+    return {**state, "config": upgrade(TrainConfig, state["config"])}
 
 
 @dataclass
@@ -58,7 +65,12 @@ class LoadedWorldModel:
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
-    """Loads a checkpoint (a file, or a run folder holding ``checkpoint.pt``) into a ready model."""
+    """Loads a checkpoint (a file, or a run folder holding ``checkpoint.pt``) into a ready model.
+
+    Raises:
+        ConfigError: If the file is missing or unreadable, the weights do not fit their config, or a weight is NaN
+            or infinite (a diverged training run: imagination on it would be NaN from the first step).
+    """
     path = Path(path)
     if path.is_dir():
         path = path / "checkpoint.pt"
@@ -72,6 +84,12 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
         model.load_state_dict(state["model"])
     except RuntimeError as error:
         raise ConfigError(f"{path}: the weights do not fit the model config stored with them ({error})") from error
+    nonfinite = nonfinite_parameters(model)
+    if nonfinite:
+        raise ConfigError(
+            f"{path}: the world model's weights {name_some(nonfinite)} are NaN or infinite (its training diverged); "
+            "retrain it with mopo train-wm (e.g. a lower optim.lr)"
+        )
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
     return LoadedWorldModel(model, normalizer, meta, state["config"], path, state.get("resolved_schedule"))

@@ -1,12 +1,19 @@
 """Typed configuration: dataclasses are the schema and hold the defaults, YAML and ``key=value`` override.
 
-Every config in the package is a (nested) dataclass. :func:`load_config` reads a YAML file, applies
-command-line overrides such as ``train.iterations=20`` or ``lambdas=[0,1]``, and builds the dataclass,
-checking every key and value on the way:
+Every config in the package is a (nested) dataclass, and :func:`load_config` is the one loader of every command.
+It stacks layers, each overriding the ones before: the schema's defaults, YAML files in order (``--config a.yaml
+--config b.yaml``: b wins; a file's ``base:`` includes come before the file itself), then command-line overrides
+such as ``train.iterations=20`` or ``lambdas=[0,1]``. It builds the dataclass, checking every key and value:
 
-- an unknown key is an error that names it, where it was found and the keys that are allowed;
+- an unknown key is an error that names it, where it was found and the keys that are allowed; a key the schema
+  renamed (its ``RENAMED`` table, e.g. ``{"schedule": "truncation"}``) is an error that names the new key;
 - a value of the wrong type, or a ``Literal`` mode that is not one of its choices, is an error that
-  names the field, the expected type and the value found.
+  names the field, the expected type and the value found;
+- an alias (the schema's ``ALIASES``, e.g. ``lambda`` for ``imagination.penalty_lambda``) is mapped to its key
+  within each layer, so one rule holds everywhere: a later layer wins over an earlier one, and a single layer
+  that gives the alias and the key different values is an error that spells out both.
+
+Saved configs (checkpoints, run records) written before a rename are brought up to date by :func:`upgrade`.
 
 Nothing here mutates the caller's dicts or dataclasses; :func:`to_dict` gives back plain data that
 round-trips through :func:`from_dict` (artifacts record it).
@@ -15,7 +22,9 @@ round-trips through :func:`from_dict` (artifacts record it).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
@@ -46,6 +55,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") 
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
+    renamed = {key: new for key, new in getattr(cls, "RENAMED", {}).items() if key in unknown}
+    if renamed:
+        hints_text = ", ".join(f"{key!r} is now {new!r}" for key, new in renamed.items())
+        raise ConfigError(f"{where}: {hints_text} ({cls.__name__}); rename the key in the config or override")
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown} for {cls.__name__}; allowed keys are {sorted(fields)}")
     kwargs = {}
@@ -86,6 +99,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         for option in options:
             if option is type(None):
                 continue
+            if isinstance(value, dict) and dataclasses.is_dataclass(option):
+                return _convert(option, value, where)  # a mapping can only be this option: keep its own error
             try:
                 return _convert(option, value, where)
             except ConfigError:
@@ -193,18 +208,24 @@ def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+def read_yaml(
+    path: str | Path, aliases: Mapping[str, str] | None = None, _seen: tuple[Path, ...] = ()
+) -> dict[str, Any]:
     """Reads a YAML mapping, with errors that name the file.
 
     A top-level ``base: other.yaml`` (relative to this file), or a list of them merged in order, is read
     first and this file's keys are merged over it, so variants of a config state only what differs.
+    ``aliases`` (``{alias: dotted.key}``) are mapped within each file before it is merged over its bases.
 
     Raises:
         ConfigError: If the file is missing, is not valid YAML, or is not a mapping.
     """
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist; pass a YAML file, e.g. configs/ant/collect.yaml")
+        raise ConfigError(
+            f"config file {path} does not exist; pass a YAML file, e.g. configs/ant/collect.yaml "
+            "(configs/README.md lists them and how they stack)"
+        )
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
@@ -214,6 +235,7 @@ def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path}: expected a mapping at the top level, got {type(data).__name__}")
     bases = data.pop("base", None)
+    data = _map_aliases(data, aliases or {}, str(path))
     if bases is None:
         return data
     if isinstance(bases, str):
@@ -226,24 +248,100 @@ def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         base_path = (path.parent / base).resolve()
         if base_path in seen:
             raise ConfigError(f"config file {path}: 'base: {base}' makes a cycle of includes")
-        merged = merge(merged, read_yaml(base_path, seen))
+        merged = merge(merged, read_yaml(base_path, aliases, seen))
     return merge(merged, data)
 
 
-def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
-    """Builds ``cls`` from its defaults, then the YAML file at ``path``, then ``overrides``.
+ConfigFiles = str | Path | Sequence[str | Path] | None
+"""One YAML path, several (later ones override earlier ones) or None."""
+
+
+def config_data(
+    cls: type,
+    files: ConfigFiles = None,
+    overrides: Sequence[str] | None = None,
+    aliases: Mapping[str, str] | None = None,
+    defaults: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], str]:
+    """The plain data :func:`load_config` builds ``cls`` from, and where it came from (for error messages).
+
+    Layers, each merged over the ones before: ``defaults``, then every file in order, then ``overrides``.
+    Aliases (``cls.ALIASES`` unless given) are mapped to their dotted keys within each layer.
+
+    Raises:
+        ConfigError: On a missing or invalid file, a malformed override, or a layer that gives an alias and its
+            key different values.
+    """
+    aliases = getattr(cls, "ALIASES", {}) if aliases is None else aliases
+    paths = [] if files is None else [files] if isinstance(files, str | Path) else list(files)
+    data = dict(defaults or {})
+    for path in paths:
+        data = merge(data, read_yaml(path, aliases))
+    if overrides:
+        data = merge(data, _map_aliases(parse_overrides(list(overrides)), aliases, "overrides"))
+    where = " + ".join([*(str(path) for path in paths), *(["overrides"] if overrides else [])]) or cls.__name__
+    return data, where
+
+
+def load_config(
+    cls: type[T],
+    files: ConfigFiles = None,
+    overrides: Sequence[str] | None = None,
+    *,
+    aliases: Mapping[str, str] | None = None,
+    defaults: dict[str, Any] | None = None,
+) -> T:
+    """Builds ``cls`` from its defaults, ``defaults``, the YAML ``files`` in order, then ``overrides``.
 
     Args:
         cls: The config dataclass (the schema).
-        path: Optional YAML file whose keys override the defaults.
+        files: YAML file(s) whose keys override the defaults; a later file overrides an earlier one.
         overrides: ``key=value`` strings (dotted keys for nested fields) applied last.
+        aliases: ``{alias: dotted.key}``; defaults to ``cls.ALIASES`` (none when it has none).
+        defaults: Plain data below the files (e.g. what a run recorded), above the schema's defaults.
+
+    Raises:
+        ConfigError: On a bad file, key or value (:func:`config_data`, :func:`from_dict`).
     """
-    data = read_yaml(path) if path is not None else {}
-    where = str(path) if path is not None else cls.__name__
-    if overrides:
-        data = merge(data, parse_overrides(overrides))
-        where += " + overrides"
+    data, where = config_data(cls, files, overrides, aliases, defaults)
     return from_dict(cls, data, where)
+
+
+def _map_aliases(layer: dict[str, Any], aliases: Mapping[str, str], where: str) -> dict[str, Any]:
+    """``layer`` with each top-level alias moved to its dotted key; refuses an alias and key that disagree."""
+    for alias, target in aliases.items():
+        if alias not in layer:
+            continue
+        layer = dict(layer)
+        value = layer.pop(alias)
+        *parents, leaf = target.split(".")
+        node = layer
+        for part in parents:
+            node[part] = dict(node.get(part) or {})
+            node = node[part]
+        if leaf in node and node[leaf] != value:
+            raise ConfigError(
+                f"{where}: {alias}={value!r} and {target}={node[leaf]!r} disagree ({alias} is an alias of {target}); "
+                "give one of them"
+            )
+        node[leaf] = value
+    return layer
+
+
+def upgrade(cls: type, data: dict[str, Any]) -> dict[str, Any]:
+    """Saved config data (a checkpoint's, a run record's) with keys renamed since mapped to their new names.
+
+    Walks ``cls`` and its nested config dataclasses, applying each one's ``RENAMED`` table; data already in the
+    new names comes back equal. The input is not modified.
+    """
+    renamed = getattr(cls, "RENAMED", {})
+    hints = get_type_hints(cls)
+    result = {renamed.get(key, key): value for key, value in data.items()}
+    for name, value in result.items():
+        tp = hints.get(name)
+        if isinstance(value, dict) and dataclasses.is_dataclass(tp) and isinstance(tp, type):
+            result[name] = upgrade(tp, value)
+    return result
 
 
 def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -267,3 +365,18 @@ def changed_keys(saved: dict[str, Any], current: dict[str, Any], allowed: tuple[
 def replace(config: T, **changes: Any) -> T:
     """A copy of ``config`` with fields changed (validated like any other input)."""
     return from_dict(type(config), merge(to_dict(config), changes), type(config).__name__)
+
+
+def check_number(
+    where: str, value: float, low: float | None = None, high: float | None = None, *, open_low: bool = False
+) -> None:
+    """Refuses a config number that is not finite or outside ``[low, high]`` (``(low, high]`` with ``open_low``).
+
+    Raises:
+        ConfigError: Naming ``where`` (the dotted key), the value and the allowed range.
+    """
+    below = low is not None and (value <= low if open_low else value < low)
+    if not math.isfinite(value) or below or (high is not None and value > high):
+        left = "(" if open_low else "["
+        allowed = f"{left}{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+        raise ConfigError(f"{where} must be a finite number in {allowed}, got {value}; fix the config or override")

@@ -1,14 +1,20 @@
-"""Trajectory dataset on disk: segments of (state, action[, termination, contacts]), appendable and memory-mapped.
+"""Trajectory dataset on disk: segments of (state, action[, termination, contacts, reward]), appendable, memory-mapped.
 
 A dataset is one folder (paper, Sec. "Dataset")::
 
     meta.json             task, dims, state layout, aux fields, provenance (config, versions, seed); atomic
     index.json            {"format_version", "num_segments": S, "num_rows": N, "closed"}; atomic, source of truth
     segment_lengths.i64   (S,)   int64 little-endian, length L of each segment in storage order
+    segment_end.u8        (S,)   uint8 :class:`EndReason` of each segment, only where ``meta.has_end_reasons``
     states.f32            (N, D) float32 little-endian, row-major
     actions.f32           (N, A) float32; the last row of every segment is zero padding
     terminated.u8         (N,)   uint8 0/1, only where ``meta.has_termination``
     contacts.f32          (N, C) float32, only where ``meta.contact_dim > 0``
+    rewards.f32           (N,)   float32 simulator reward r_t of the step from row t; last row of a segment is 0;
+                                 only where ``meta.has_rewards``
+
+Format version 2 added the optional reward and end-reason columns; version-1 datasets (without them) open
+unchanged, with ``has_rewards`` and ``has_end_reasons`` false.
 
 Column files are raw binary appended in place; segment ``i`` occupies rows
 ``segment_starts[i] : segment_starts[i] + segment_lengths[i]`` with ``segment_starts = cumsum`` of the lengths.
@@ -17,12 +23,16 @@ stopped at any moment (even SIGKILL) leaves every flushed segment readable: byte
 ignored on read and cut off when a writer reopens the folder with ``mode="append"``. ``closed`` is true only
 after a clean :meth:`DatasetWriter.close`; a closed dataset must have exactly the committed bytes, which is how
 a wrong dim or dtype in ``meta.json`` (file size not a multiple of the row size) is told apart from a crash tail.
+
+One writer at a time per dataset: a :class:`~worldmodel.lock.FolderLock` on ``.<name>.lock`` beside the folder,
+taken before anything on disk is touched. An ``"overwrite"`` writes ``.<name>.partial`` and swaps it in with two
+renames (old -> ``.<name>.replaced``, partial -> name); the next writer finishes a swap cut short between them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import fcntl
+import enum
 import json
 import os
 import shutil
@@ -32,19 +42,35 @@ from typing import Any, Literal
 import numpy as np
 
 from worldmodel.io import atomic_write_json
+from worldmodel.lock import FolderLock, FolderLockedError
 
 FORMAT_NAME = "worldmodel-trajectories"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 META_FILE = "meta.json"
 INDEX_FILE = "index.json"
 LENGTHS_FILE = "segment_lengths.i64"
-_LOCK_FILE = ".writer.lock"
+END_REASONS_FILE = "segment_end.u8"
+_LEGACY_LOCK_FILE = ".writer.lock"  # written inside the folder by format-1 writers; ignored
 _SCAN_BYTES = 64 * 2**20
 WriteMode = Literal["new", "append", "overwrite"]
 
 
 class DatasetError(ValueError):
     """A dataset on disk, or data given to the writer, is missing, damaged or not what was expected."""
+
+
+class EndReason(enum.IntEnum):
+    """Why a segment ends (``segment_end.u8``); 0 is not a reason (interchange formats use it for "continues")."""
+
+    TERMINATED = 1
+    """The last state is terminal (the task's termination)."""
+    TIME_OUT = 2
+    """The episode reached the simulator's time limit; the last state is not terminal."""
+    SEGMENT_CAP = 3
+    """The segment reached the collector's ``max_segment_length``; the episode goes on in a later segment."""
+    COLLECTION_END = 4
+    """The collection stopped while the episode was running."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,11 +89,16 @@ class DatasetMeta:
     """C, the width of a contacts row; 0 when the task has none."""
     has_termination: bool = False
     """Whether a per-row termination flag is stored."""
+    has_rewards: bool = False
+    """Whether the simulator's per-step reward is stored (``rewards.f32``)."""
+    has_end_reasons: bool = False
+    """Whether each segment's :class:`EndReason` is stored (``segment_end.u8``)."""
     provenance: dict[str, Any] = dataclasses.field(default_factory=dict)
     """``worldmodel.io.provenance(...)``: config, seed, versions and time of the collection."""
 
     def __post_init__(self) -> None:
-        kinds = {"task": str, "layout": dict, "has_termination": bool, "provenance": dict}
+        kinds = {"task": str, "layout": dict, "provenance": dict}
+        kinds.update(dict.fromkeys(("has_termination", "has_rewards", "has_end_reasons"), bool))
         for name, kind in kinds.items():
             if not isinstance(getattr(self, name), kind):
                 raise DatasetError(f"field {name!r} should be {kind.__name__}, got {getattr(self, name)!r}")
@@ -125,6 +156,16 @@ def _columns(meta: DatasetMeta) -> dict[str, tuple[str, np.dtype, int]]:
         columns["terminated"] = ("terminated.u8", np.dtype("u1"), 0)
     if meta.contact_dim:
         columns["contacts"] = ("contacts.f32", np.dtype("<f4"), meta.contact_dim)
+    if meta.has_rewards:
+        columns["rewards"] = ("rewards.f32", np.dtype("<f4"), 0)
+    return columns
+
+
+def _segment_columns(meta: DatasetMeta) -> list[tuple[str, np.dtype]]:
+    """(file name, dtype) of the per-segment columns, one scalar per segment."""
+    columns = [(LENGTHS_FILE, np.dtype("<i8"))]
+    if meta.has_end_reasons:
+        columns.append((END_REASONS_FILE, np.dtype("u1")))
     return columns
 
 
@@ -150,9 +191,10 @@ def _read_index(folder: Path) -> tuple[int, int, bool]:
         value = index.get(key)
         if type(value) is not int or value < 0:
             raise DatasetError(f"{file}: field {key!r} should be a non-negative integer, got {value!r}")
-    if index.get("format_version") != FORMAT_VERSION:
+    if index.get("format_version") not in READABLE_VERSIONS:
         raise DatasetError(
-            f"{file}: field 'format_version' is {index.get('format_version')!r}; this code reads {FORMAT_VERSION}"
+            f"{file}: field 'format_version' is {index.get('format_version')!r}; this code reads "
+            f"{list(READABLE_VERSIONS)}; upgrade mopo-wm to read it"
         )
     return index["num_segments"], index["num_rows"], bool(index.get("closed", False))
 
@@ -214,7 +256,8 @@ class DatasetWriter:
     - ``"overwrite"``: writes into a sibling staging folder ``.<name>.partial`` and replaces ``path`` with it
       only on a clean :meth:`close`; until then (and if the writer fails) the old dataset stays untouched.
 
-    One writer at a time per folder (an OS file lock, released when the process dies).
+    One writer at a time per folder (a :class:`~worldmodel.lock.FolderLock` beside it, released when the process
+    dies), taken before anything is cleared; a swap cut short by a crash is finished first (:meth:`_recover_swap`).
 
     Args:
         path: Dataset folder.
@@ -223,6 +266,10 @@ class DatasetWriter:
         mode: See above; default ``"overwrite"`` if ``overwrite`` else ``"new"``.
         flush_every: Flush after this many appended segments (1: every segment is committed when
             :meth:`append_segment` returns); 0: only on explicit :meth:`flush` / :meth:`close`.
+
+    Raises:
+        DatasetError: On a bad mode, a folder in the way, a dataset that differs from ``meta`` (append), or a
+            folder already open in another writer (the message names its PID).
     """
 
     def __init__(
@@ -244,43 +291,76 @@ class DatasetWriter:
         self.meta = meta
         self.mode: WriteMode = mode
         self.flush_every = flush_every
-        self.folder = self.path.parent / f".{self.path.name}.partial" if mode == "overwrite" else self.path
+        self.staging = self.path.parent / f".{self.path.name}.partial"
+        self.replaced = self.path.parent / f".{self.path.name}.replaced"
+        self.folder = self.staging if mode == "overwrite" else self.path
         if self.path.exists() and not self.path.is_dir():
             raise DatasetError(f"{self.path} exists and is not a folder; a dataset is a folder")
-        occupied = self.path.is_dir() and any(self.path.iterdir())
-        if mode == "overwrite" and occupied and not (self.path / META_FILE).is_file():
+        self._lock = FolderLock(self.path.parent, "DatasetWriter", name=f".{self.path.name}.lock")
+        try:
+            self._lock.acquire()
+        except FolderLockedError as error:
+            holder = f"process {error.pid}" if error.pid is not None else "another process"
+            raise DatasetError(
+                f"{self.path} is open in another DatasetWriter ({holder}); close that one first"
+            ) from None
+        try:
+            self._open()
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _open(self) -> None:
+        self._recover_swap()
+        occupied = self.path.is_dir() and any(p.name != _LEGACY_LOCK_FILE for p in self.path.iterdir())
+        if self.mode == "overwrite" and occupied and not (self.path / META_FILE).is_file():
             raise DatasetError(f"{self.path} holds files but is not a dataset (no {META_FILE}); refusing to replace it")
-        if mode == "overwrite" and self.folder.exists():
-            if not (self.folder / META_FILE).is_file() and any(self.folder.iterdir()):
-                raise DatasetError(f"{self.folder} is in the way of the staging folder and is not a dataset")
-            shutil.rmtree(self.folder)
-        existing = self.folder.is_dir() and any(p.name != _LOCK_FILE for p in self.folder.iterdir())
-        if existing and mode == "new":
+        if self.mode == "overwrite" and self.staging.exists():
+            if not (self.staging / META_FILE).is_file() and any(self.staging.iterdir()):
+                raise DatasetError(f"{self.staging} is in the way of the staging folder and is not a dataset")
+            shutil.rmtree(self.staging)  # an unfinished overwrite (_recover_swap committed a finished one)
+        existing = self.folder.is_dir() and any(p.name != _LEGACY_LOCK_FILE for p in self.folder.iterdir())
+        if existing and self.mode == "new":
             raise DatasetError(
                 f"{self.path} already holds files; refusing to write a new dataset there. Pass mode='append' to "
                 "add segments, overwrite=True to replace it, or choose another path"
             )
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._lock = (self.folder / _LOCK_FILE).open("a")
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as error:
-            self._lock.close()
-            raise DatasetError(f"{self.folder} is open in another DatasetWriter; close that one first") from error
-        self._columns = _columns(meta)
+        self._columns = _columns(self.meta)
+        self._segment_columns = _segment_columns(self.meta)
         if existing:
             self.num_segments, self.num_rows = self._prepare_append()
         else:
-            atomic_write_json(self.folder / META_FILE, {"format": FORMAT_NAME, **meta.to_dict()})
+            atomic_write_json(self.folder / META_FILE, {"format": FORMAT_NAME, **self.meta.to_dict()})
             self.num_segments, self.num_rows = 0, 0
-            for file_name, _, _ in [*self._columns.values(), (LENGTHS_FILE, None, 0)]:
+            for file_name in [spec[0] for spec in self._columns.values()] + [f for f, _ in self._segment_columns]:
                 (self.folder / file_name).write_bytes(b"")
         _write_index(self.folder, self.num_segments, self.num_rows, closed=False)
         self._files = {name: (self.folder / spec[0]).open("ab") for name, spec in self._columns.items()}
-        self._lengths = (self.folder / LENGTHS_FILE).open("ab")
+        self._per_segment = {file_name: (self.folder / file_name).open("ab") for file_name, _ in self._segment_columns}
         self._since_flush = 0
         self._broken = False
         self._closed = False
+
+    def _recover_swap(self) -> None:
+        """Finishes an overwrite swap that a crash cut short, so that neither copy is lost.
+
+        States, after ``close`` marked the staging folder closed (renames: path -> replaced, staging -> path):
+        ``replaced`` and ``staging`` without ``path``: between the renames, do the second;
+        ``replaced`` beside ``path``: both renames done, remove ``replaced``;
+        a closed ``staging`` beside ``path``: closed but not swapped, swap it in (it is the newer copy).
+        """
+        if self.replaced.exists() and not self.path.exists():
+            if self.staging.is_dir() and _is_closed(self.staging):
+                os.replace(self.staging, self.path)
+            else:  # not a state the writer leaves; keep the old copy
+                os.replace(self.replaced, self.path)
+        if self.staging.is_dir() and _is_closed(self.staging):
+            if self.path.exists():
+                os.replace(self.path, self.replaced)
+            os.replace(self.staging, self.path)
+        if self.replaced.exists() and self.path.exists():
+            shutil.rmtree(self.replaced)
 
     def _prepare_append(self) -> tuple[int, int]:
         """Checks the existing dataset against ``meta``, cuts uncommitted tails; returns (segments, rows)."""
@@ -292,9 +372,9 @@ class DatasetWriter:
                 f"(existing {[old.structure()[k] for k in diff]}, new {[self.meta.structure()[k] for k in diff]})"
             )
         num_segments, num_rows, _ = _read_index(self.folder)
-        specs = [*self._columns.values(), (LENGTHS_FILE, np.dtype("<i8"), 0)]
-        for file_name, dtype, width in specs:
-            rows = num_segments if file_name == LENGTHS_FILE else num_rows
+        specs = [(*spec, num_rows) for spec in self._columns.values()]
+        specs += [(file_name, dtype, 0, num_segments) for file_name, dtype in self._segment_columns]
+        for file_name, dtype, width, rows in specs:
             file = self.folder / file_name
             _check_size(file, rows, dtype, width, closed=False, what=f"{rows} committed rows")
             os.truncate(file, rows * _row_bytes(dtype, width))
@@ -309,6 +389,8 @@ class DatasetWriter:
         actions: np.ndarray,
         terminated: np.ndarray | None = None,
         contacts: np.ndarray | None = None,
+        rewards: np.ndarray | None = None,
+        end_reason: EndReason | int | None = None,
     ) -> None:
         """Validates and appends one segment of L >= 2 rows (committed per ``flush_every``).
 
@@ -317,6 +399,10 @@ class DatasetWriter:
             actions: (L, A) float, finite; the last row is stored as zeros (no successor state).
             terminated: (L,) bool, required iff ``meta.has_termination``; only the last row may be True.
             contacts: (L, C) float, finite, required iff ``meta.contact_dim > 0``.
+            rewards: (L,) float, finite, required iff ``meta.has_rewards``; ``rewards[t]`` is the reward of the
+                step from row t to t + 1; the last entry is stored as 0.
+            end_reason: Why the segment ends, required iff ``meta.has_end_reasons``; ``TERMINATED`` exactly when
+                ``terminated[-1]`` where termination flags are stored.
 
         Raises:
             DatasetError: On a wrong shape, a non-finite value, a missing or unexpected aux field.
@@ -334,6 +420,8 @@ class DatasetWriter:
         for name, value, wanted in (
             ("terminated", terminated, meta.has_termination),
             ("contacts", contacts, meta.contact_dim > 0),
+            ("rewards", rewards, meta.has_rewards),
+            ("end_reason", end_reason, meta.has_end_reasons),
         ):
             if wanted and value is None:
                 raise DatasetError(f"append_segment: {name} is required, meta.json of {self.path} says the task has it")
@@ -350,10 +438,20 @@ class DatasetWriter:
             rows["terminated"] = flags.astype(np.uint8)
         if contacts is not None:
             rows["contacts"] = _float_rows("contacts", contacts, length, meta.contact_dim, "contact_dim")
+        if rewards is not None:
+            if np.shape(rewards) != (length,):
+                raise DatasetError(f"append_segment: rewards should have shape ({length},), got {np.shape(rewards)}")
+            column = _float_rows("rewards", np.reshape(rewards, (length, 1)), length, 1, "rewards")
+            rows["rewards"] = column[:, 0].copy()
+            rows["rewards"][-1] = 0.0
+        per_segment = {LENGTHS_FILE: length}
+        if end_reason is not None:
+            per_segment[END_REASONS_FILE] = _check_end_reason(end_reason, terminated)
         try:
             for name, file in self._files.items():
                 file.write(np.ascontiguousarray(rows[name], dtype=self._columns[name][1]).tobytes())
-            self._lengths.write(np.asarray([length], dtype="<i8").tobytes())
+            for file_name, dtype in self._segment_columns:
+                self._per_segment[file_name].write(np.asarray([per_segment[file_name]], dtype=dtype).tobytes())
         except BaseException:  # a partial segment may be on disk: only a reopen (mode="append") cuts it off
             self._broken = True
             raise
@@ -368,7 +466,7 @@ class DatasetWriter:
         self._commit(closed=False)
 
     def _commit(self, closed: bool) -> None:
-        for file in [*self._files.values(), self._lengths]:
+        for file in [*self._files.values(), *self._per_segment.values()]:
             file.flush()
             os.fsync(file.fileno())
         _write_index(self.folder, self.num_segments, self.num_rows, closed=closed)
@@ -384,22 +482,13 @@ class DatasetWriter:
         try:
             if not self._broken:
                 self._commit(closed=clean)
+            for file in [*self._files.values(), *self._per_segment.values()]:
+                file.close()
+            if clean and self.mode == "overwrite":
+                self._recover_swap()  # the staging folder is closed now: this is the swap
         finally:
             self._closed = True
-            for file in [*self._files.values(), self._lengths]:
-                file.close()
-            self._lock.close()
-            (self.folder / _LOCK_FILE).unlink(missing_ok=True)
-        if clean and self.mode == "overwrite":
-            replaced = self.path.parent / f".{self.path.name}.replaced"
-            if replaced.exists():
-                raise DatasetError(
-                    f"{replaced} exists (left by an earlier interrupted overwrite); inspect and remove it"
-                )
-            if self.path.exists():
-                os.replace(self.path, replaced)
-            os.replace(self.folder, self.path)
-            shutil.rmtree(replaced, ignore_errors=True)
+            self._lock.release()
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -408,6 +497,26 @@ class DatasetWriter:
         """On an exception the completed segments are committed, the dataset is not marked closed, and an
         ``"overwrite"`` leaves the old dataset in place (the new one stays in the staging folder)."""
         self._finish(clean=exc_type is None)
+
+
+def _is_closed(folder: Path) -> bool:
+    """Whether ``folder`` holds a cleanly closed dataset index (False for a missing or damaged one)."""
+    try:
+        return _read_index(folder)[2]
+    except DatasetError:
+        return False
+
+
+def _check_end_reason(end_reason: EndReason | int, terminated: np.ndarray | None) -> int:
+    valid = {int(reason) for reason in EndReason}
+    if isinstance(end_reason, bool) or not isinstance(end_reason, int | np.integer) or int(end_reason) not in valid:
+        raise DatasetError(f"append_segment: end_reason should be an EndReason {sorted(valid)}, got {end_reason!r}")
+    if terminated is not None and bool(np.asarray(terminated)[-1]) != (end_reason == EndReason.TERMINATED):
+        raise DatasetError(
+            f"append_segment: end_reason {EndReason(end_reason).name} disagrees with terminated[-1]="
+            f"{bool(np.asarray(terminated)[-1])}; a segment ends TERMINATED exactly when its last row is terminal"
+        )
+    return int(end_reason)
 
 
 def _float_rows(name: str, value: Any, length: int | None, width: int, dim_field: str) -> np.ndarray:
@@ -433,13 +542,21 @@ class TrajectoryDataset:
         meta: The :class:`DatasetMeta` from ``meta.json``.
         states: (N_rows, D) float32. actions: (N_rows, A) float32 (last row of each segment is zero padding).
         terminated: (N_rows,) bool or None. contacts: (N_rows, C) float32 or None.
+        rewards: (N_rows,) float32 or None (last row of each segment is zero padding).
         segment_starts, segment_lengths: (S,) int64.
+        segment_end_reasons: (S,) uint8 :class:`EndReason` values, or None where the dataset has none.
         complete: Whether the writer closed cleanly (False: interrupted or still writing; the committed
             segments are all valid either way).
     """
 
     def __init__(
-        self, path: Path, meta: DatasetMeta, arrays: dict[str, np.ndarray | None], lengths: np.ndarray, complete: bool
+        self,
+        path: Path,
+        meta: DatasetMeta,
+        arrays: dict[str, np.ndarray | None],
+        lengths: np.ndarray,
+        complete: bool,
+        end_reasons: np.ndarray | None = None,
     ) -> None:
         self.path = path
         self.meta = meta
@@ -447,6 +564,8 @@ class TrajectoryDataset:
         self.actions: np.ndarray = arrays["actions"]
         self.terminated: np.ndarray | None = arrays.get("terminated")
         self.contacts: np.ndarray | None = arrays.get("contacts")
+        self.rewards: np.ndarray | None = arrays.get("rewards")
+        self.segment_end_reasons = end_reasons
         self.segment_lengths = lengths
         self.segment_starts = (np.cumsum(lengths) - lengths).astype(np.int64)
         self.complete = complete
@@ -482,6 +601,11 @@ class TrajectoryDataset:
                 f"{path / INDEX_FILE}: field 'num_rows' is {num_rows} but the {num_segments} lengths in "
                 f"{LENGTHS_FILE} sum to {int(lengths.sum())}; the index is damaged"
             )
+        end_reasons = None
+        if meta.has_end_reasons:
+            end_file = path / END_REASONS_FILE
+            _check_size(end_file, num_segments, np.dtype("u1"), 0, closed, f"{num_segments} segment end reasons")
+            end_reasons = np.fromfile(end_file, dtype="u1", count=num_segments)
         arrays: dict[str, np.ndarray | None] = {}
         for name, (file_name, dtype, width) in _columns(meta).items():
             file = path / file_name
@@ -494,22 +618,24 @@ class TrajectoryDataset:
             else:
                 array = np.memmap(file, dtype=read_dtype, mode="r", shape=shape)
             arrays[name] = array
-        dataset = cls(path, meta, arrays, lengths, complete=closed)
+        dataset = cls(path, meta, arrays, lengths, complete=closed, end_reasons=end_reasons)
         if verify:
             dataset.verify()
         return dataset
 
     def verify(self) -> None:
-        """Scans every value in chunks: floats finite, termination 0/1 and only on a segment's last row.
+        """Scans every value in chunks: floats finite, termination 0/1 and only on a segment's last row, end reasons
+        valid and TERMINATED exactly where the last row is terminal.
 
         Raises:
             DatasetError: Naming the file, row (segment, step) and dim of the first bad value.
         """
         files = {name: self.path / spec[0] for name, spec in _columns(self.meta).items()}
-        for name in ("states", "actions", "contacts"):
+        for name in ("states", "actions", "contacts", "rewards"):
             array = getattr(self, name)
             if array is None:
                 continue
+            array = array[:, None] if array.ndim == 1 else array
             chunk = max(1, _SCAN_BYTES // (4 * array.shape[1]))
             for begin in range(0, self.num_rows, chunk):
                 block = np.asarray(array[begin : begin + chunk])
@@ -534,6 +660,35 @@ class TrajectoryDataset:
                         f"{files['terminated']}: value {raw[row]} at {self._where(row)}; expected 0/1, and 1 only "
                         "on the last row of a segment"
                     )
+        if self.segment_end_reasons is not None:
+            self._verify_end_reasons()
+
+    def _verify_end_reasons(self) -> None:
+        file, reasons = self.path / END_REASONS_FILE, self.segment_end_reasons
+        bad = ~np.isin(reasons, [int(reason) for reason in EndReason])
+        if bad.any():
+            segment = int(np.argmax(bad))
+            raise DatasetError(
+                f"{file}: value {reasons[segment]} for segment {segment}; expected an EndReason "
+                f"{[f'{r.value}={r.name}' for r in EndReason]}"
+            )
+        if self.terminated is not None and self.num_segments:
+            terminal = np.asarray(self.terminated[self.segment_starts + self.segment_lengths - 1])
+            disagree = terminal != (reasons == EndReason.TERMINATED)
+            if disagree.any():
+                segment = int(np.argmax(disagree))
+                raise DatasetError(
+                    f"{file}: segment {segment} ends {EndReason(reasons[segment]).name} but its last row has "
+                    f"terminated={bool(terminal[segment])}; the two columns disagree"
+                )
+
+    def missing_fields(self) -> list[str]:
+        """Optional columns this dataset lacks, of ``"rewards"`` and ``"end_reasons"`` (format 1 has neither)."""
+        return [
+            name
+            for name, has in (("rewards", self.meta.has_rewards), ("end_reasons", self.meta.has_end_reasons))
+            if not has
+        ]
 
     def _where(self, row: int) -> str:
         segment = int(np.searchsorted(self.segment_starts, row, side="right") - 1)
@@ -541,7 +696,7 @@ class TrajectoryDataset:
 
     def segment(self, i: int) -> dict[str, np.ndarray]:
         """Read-only views of segment ``i``: "states" (L, D), "actions" (L, A), optional "terminated" (L,),
-        "contacts" (L, C)."""
+        "contacts" (L, C), "rewards" (L,)."""
         if not 0 <= i < self.num_segments:
             raise IndexError(f"segment {i} is out of range; {self.path} has {self.num_segments} segments")
         rows = slice(int(self.segment_starts[i]), int(self.segment_starts[i] + self.segment_lengths[i]))
@@ -565,6 +720,10 @@ class TrajectoryDataset:
             "action_dim": self.meta.action_dim,
             "contact_dim": self.meta.contact_dim,
             "has_termination": self.meta.has_termination,
+            "has_rewards": self.meta.has_rewards,
+            "end_reasons": None
+            if self.segment_end_reasons is None
+            else {reason.name.lower(): int((self.segment_end_reasons == reason).sum()) for reason in EndReason},
             "window": window,
             "stride": stride,
             "windows": int(windows_per_segment(self.segment_lengths, window, stride).sum()),

@@ -134,8 +134,9 @@ def rollout_length(schedule: HorizonSchedule, uncertainty_at: Callable[[int], fl
 
 
 @dataclass
-class ScheduleConfig:
-    """Training-horizon plan over iterations (paper, Warm-Up Strategy and Baseline)."""
+class TruncationConfig:
+    """Rollout truncation over training iterations: warm-up phases and the main phase's mode (``truncation:``
+    of a ``train-wm`` config; paper, Warm-Up Strategy and Baseline)."""
 
     mode: TrainingMode = "adaptive"
     """``fixed`` (fixed-32 / fixed-8 after warm-up), ``adaptive``, ``scripted`` (replay) or ``rwmu`` (full
@@ -171,11 +172,11 @@ class ScheduleConfig:
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.warmup_single_iterations < 0 or self.warmup_full_iterations < 0:
-            raise ConfigError("schedule: iterations must be >= 1 and warm-up iteration counts >= 0")
+            raise ConfigError("truncation: iterations must be >= 1 and warm-up iteration counts >= 0")
         for name in ("h_min", "fixed_horizon") + (("h_max",) if self.h_max is not None else ()):
-            _check_steps(f"schedule.{name}", getattr(self, name))
+            _check_steps(f"truncation.{name}", getattr(self, name))
         if self.h_max is not None and self.h_min > self.h_max:
-            raise ConfigError(f"schedule: h_min={self.h_min} must not exceed h_max={self.h_max}")
+            raise ConfigError(f"truncation: h_min={self.h_min} must not exceed h_max={self.h_max}")
 
 
 PHASES: tuple[Phase, ...] = ("warmup_single", "warmup_full", "main")
@@ -208,7 +209,7 @@ class TrainingSchedule:
     50 + 10*32 + 90*8 = 1,090; RWM-U 150*32 = 4,800.
 
     Args:
-        config: The schedule.
+        config: The truncation settings (``TrainConfig.truncation``).
         forecast: Forecast rows in a training window; the default ``h_max`` and an upper bound of every horizon.
         kind: Uncertainty estimator (``ModelConfig.kind``), recorded as :attr:`estimator_key` with calibrations.
 
@@ -216,21 +217,21 @@ class TrainingSchedule:
         ConfigError: If a horizon does not fit the windows or the scripted recording is empty.
     """
 
-    def __init__(self, config: ScheduleConfig, forecast: int | None = None, kind: str = "ensemble") -> None:
+    def __init__(self, config: TruncationConfig, forecast: int | None = None, kind: str = "ensemble") -> None:
         self.config = config
         self.estimator_key = kind
         self.h_max = config.h_max if config.h_max is not None else (forecast if forecast is not None else 32)
         if config.h_min > self.h_max:
-            raise ConfigError(f"schedule.h_min={config.h_min} exceeds the maximum horizon {self.h_max}")
+            raise ConfigError(f"truncation.h_min={config.h_min} exceeds the maximum horizon {self.h_max}")
         horizons = {"fixed": [config.fixed_horizon], "scripted": config.scripted_lengths}.get(config.mode, [])
         longest = max([self.h_max, *horizons])
         if forecast is not None and longest > forecast:
             raise ConfigError(
-                f"schedule asks for {longest} forecast steps but windows hold {forecast}; lower the horizon or "
+                f"truncation asks for {longest} forecast steps but windows hold {forecast}; lower the horizon or "
                 "raise data.forecast"
             )
         if config.mode == "scripted" and not config.scripted_lengths:
-            raise ConfigError("schedule.scripted_lengths is empty; pass the rollout lengths of a recorded run")
+            raise ConfigError("truncation.scripted_lengths is empty; pass the rollout lengths of a recorded run")
         self._forecast = forecast
         self._scripted = Scripted(config.scripted_lengths) if config.mode == "scripted" else None
 
@@ -272,7 +273,7 @@ class TrainingSchedule:
             if c.threshold is None:
                 raise ConfigError(
                     f"adaptive mode reached the main phase at iteration {iteration} without a threshold; set "
-                    "schedule.threshold (e.g. 0.1332 for Ant anchor@2) or calibrate it during warm-up"
+                    "truncation.threshold (e.g. 0.1332 for Ant anchor@2) or calibrate it during warm-up"
                 )
             horizon = Adaptive(c.threshold, c.h_min, self.h_max)
         return IterationPlan(phase, False, horizon)

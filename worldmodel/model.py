@@ -23,15 +23,13 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Literal, get_args, get_type_hints
+from typing import Literal, get_args, get_type_hints
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from worldmodel.config import ConfigError, from_dict, to_dict
-from worldmodel.io import atomic_torch_save
+from worldmodel.config import ConfigError
 
 Kind = Literal["ensemble", "mc_dropout"]
 Backbone = Literal["shared", "independent"]
@@ -420,50 +418,6 @@ class WorldModel(nn.Module):
         start = 2 * d + int(self.has_termination)
         contacts = out[..., start:] if self.contact_dim else None
         return Prediction(mean, log_std, termination, contacts)
-
-    def to_checkpoint(self) -> dict[str, Any]:
-        """Self-contained plain data: config, dimensions and weights (round trip: :meth:`from_checkpoint`)."""
-        return {
-            "config": to_dict(self.config),
-            "dims": {
-                "state_dim": self.state_dim,
-                "action_dim": self.action_dim,
-                "contact_dim": self.contact_dim,
-                "has_termination": self.has_termination,
-            },
-            "state_dict": self.state_dict(),
-        }
-
-    @classmethod
-    def from_checkpoint(cls, checkpoint: dict[str, Any], map_location: str | torch.device = "cpu") -> WorldModel:
-        """Rebuilds a model from :meth:`to_checkpoint` data.
-
-        Raises:
-            ConfigError: If the stored config does not fit :class:`ModelConfig`.
-        """
-        missing = {"config", "dims", "state_dict"} - set(checkpoint)
-        if missing:
-            raise ConfigError(f"world-model checkpoint lacks {sorted(missing)}; it was not written by to_checkpoint")
-        model = cls(from_dict(ModelConfig, checkpoint["config"], "checkpoint.config"), **checkpoint["dims"])
-        model.load_state_dict(checkpoint["state_dict"])
-        return model.to(map_location)
-
-
-def save_model(path: str | Path, model: WorldModel, extra: dict[str, Any] | None = None) -> Path:
-    """Atomically writes ``model.to_checkpoint()`` (plus ``extra`` entries, e.g. a normalizer) to ``path``."""
-    return atomic_torch_save(path, {**(extra or {}), **model.to_checkpoint()})
-
-
-def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> WorldModel:
-    """Reads a model written by :func:`save_model`.
-
-    Raises:
-        FileNotFoundError: If ``path`` does not exist.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"world-model checkpoint {path} does not exist; train one with `mopo train-wm`")
-    return WorldModel.from_checkpoint(torch.load(path, map_location=map_location, weights_only=False), map_location)
 
 
 def _mean_over_dims(values: Tensor, dims: Tensor | None) -> Tensor:

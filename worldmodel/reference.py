@@ -4,7 +4,7 @@ The imagination's penalty is ``lambda * u / u_ref`` (``mopo/penalty.py``), so ``
 per step at the uncertainty the world model was calibrated at. u_ref is computed here and nowhere else, from
 the same estimator and the same rollout as the imagination's u (paper, Sec. "Adaptive Rollout Truncation"):
 
-1. ``disagreement`` of a model trained ``schedule.mode=adaptive``: the threshold T its truncation tested (the
+1. ``disagreement`` of a model trained ``truncation.mode=adaptive``: the threshold T its truncation tested (the
    checkpoint's resolved schedule; anchor@k of a calibration when it came from a thresholds file);
 2. ``disagreement`` otherwise: the validation u at forecast step ``step`` (default 2, the paper's anchor) of the
    run's last validation row in ``metrics.jsonl`` beside the checkpoint;
@@ -136,12 +136,12 @@ def measure_batch_uncertainty(model: WorldModel, windows: WindowData, step: int,
 
 def _calibrated_threshold(loaded: LoadedWorldModel) -> tuple[float, str, str, int | None] | None:
     """T of an adaptive training schedule (resolved, else as configured), or None."""
-    schedule = loaded.resolved_schedule or loaded.config.get("schedule") or {}
+    schedule = loaded.resolved_schedule or loaded.config.get("truncation") or {}
     if schedule.get("mode") != "adaptive" or schedule.get("threshold") is None:
         return None
     from_file = schedule.get("threshold_file")
     anchor = int(schedule.get("anchor", 2)) if from_file else None
-    where = f"anchor@{anchor} of {from_file}" if from_file else "schedule.threshold of the training config"
+    where = f"anchor@{anchor} of {from_file}" if from_file else "truncation.threshold of the training config"
     return float(schedule["threshold"]), "calibrated_threshold", f"adaptive threshold T ({where})", anchor
 
 

@@ -3,7 +3,7 @@
 The file is YAML, one entry per estimator (``ensemble``, ``mc_dropout_p0.8``, ...), each with the averaged
 ``thresholds`` (``anchor@k`` -> T), their ``source`` (task, state layout and dataset they were measured on) and
 how they were measured (runs, versions). ``mopo calibrate`` writes it; a ``train-wm`` config refers to it with
-``schedule.threshold_file`` and ``schedule.anchor``.
+``truncation.threshold_file`` and ``truncation.anchor``.
 
 A threshold is an absolute level of one model's uncertainty on one task's state layout, so
 :func:`lookup_threshold` given the training dataset refuses an entry from another task or layout, and warns
@@ -163,7 +163,7 @@ def check_source(path: str | Path, estimator: str, entry: dict[str, Any], datase
     where = f"thresholds file {path}: {estimator}"
     redo = (
         f"recalibrate on this data with `mopo calibrate --config <calibrate YAML whose train_config has "
-        f"data.path={dataset.path}>` and set schedule.threshold_file to its output"
+        f"data.path={dataset.path}>` and set truncation.threshold_file to its output"
     )
     source = entry.get("source")
     if source is None:

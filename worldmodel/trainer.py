@@ -20,12 +20,14 @@ forecast step, uncertainty per step and wall time. Checkpoints are self-containe
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -34,9 +36,10 @@ from worldmodel import distributed
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
 from worldmodel.config import ConfigError, changed_keys, to_dict
 from worldmodel.data import DataConfig, WindowData, load_splits
+from worldmodel.errors import NonFiniteTrainingError, name_some, nonfinite_parameters
 from worldmodel.evaluate import chunked, rollout_errors, subset
 from worldmodel.flops import training_flops
-from worldmodel.horizon import HorizonSchedule, ScheduleConfig, TrainingSchedule
+from worldmodel.horizon import HorizonSchedule, TrainingSchedule, TruncationConfig
 from worldmodel.io import (
     atomic_torch_save,
     atomic_write_json,
@@ -44,6 +47,7 @@ from worldmodel.io import (
     resolve_device,
     seed_everything,
 )
+from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after, read_jsonl
 from worldmodel.minibatch import Minibatch, draw_minibatch
 from worldmodel.model import ModelConfig, Prediction, WorldModel
@@ -60,7 +64,7 @@ class OptimConfig:
     weight_decay: float = 0.0
     """Adam weight decay."""
     grad_clip: float = 1.0
-    """Global gradient-norm clip (0 disables)."""
+    """Global gradient-norm clip (finite, >= 0; 0 disables)."""
     batch_size: int = 1024
     """Windows per minibatch (B)."""
     minibatches_per_iteration: int = 20
@@ -70,8 +74,12 @@ class OptimConfig:
         for name in ("batch_size", "minibatches_per_iteration"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"optim.{name} must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0:
-            raise ConfigError(f"optim.lr must be > 0, got {self.lr}")
+        limits = {"lr": self.lr > 0, "weight_decay": self.weight_decay >= 0, "grad_clip": self.grad_clip >= 0}
+        for name, ok in limits.items():
+            value = getattr(self, name)
+            if not (ok and math.isfinite(value)):
+                bound = "> 0" if name == "lr" else ">= 0"
+                raise ConfigError(f"optim.{name} must be a finite number {bound}, got {value}; fix the config")
 
 
 @dataclass
@@ -85,6 +93,12 @@ class LossConfig:
     """Weight of the termination head's BCE (when the dataset has termination)."""
     contact_weight: float = 1.0
     """Weight of the contact head's BCE (when the dataset has contacts)."""
+
+    def __post_init__(self) -> None:
+        for name in ("termination_weight", "contact_weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"loss.{name} must be a finite number >= 0, got {value}; fix the config")
 
 
 @dataclass
@@ -103,14 +117,18 @@ class LogConfig:
 
 @dataclass
 class TrainConfig:
-    """A world-model training run: ``mopo train-wm --config configs/ant/wm_adaptive.yaml [key=value ...]``."""
+    """A world-model training run: ``mopo train-wm --config configs/ant/wm.yaml --config configs/wm/adaptive.yaml``."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"schedule": "truncation"}
+    """Old keys refused with a hint (:func:`worldmodel.config.from_dict`) and mapped in saved configs
+    (:func:`worldmodel.config.upgrade`)."""
 
     data: DataConfig = field(default_factory=DataConfig)
     """Dataset, split, windows and normalization."""
     model: ModelConfig = field(default_factory=ModelConfig)
     """Network and uncertainty estimator."""
-    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
-    """Warm-up phases and rollout-horizon mode."""
+    truncation: TruncationConfig = field(default_factory=TruncationConfig)
+    """Rollout truncation: warm-up phases and the main phase's mode (fixed, adaptive, scripted, rwmu)."""
     optim: OptimConfig = field(default_factory=OptimConfig)
     """Optimizer and minibatching."""
     loss: LossConfig = field(default_factory=LossConfig)
@@ -131,7 +149,7 @@ class TrainConfig:
             raise ConfigError(f"torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
 
 
-RESUMABLE_CHANGES = ("run_dir", "device", "log.", "schedule.iterations")
+RESUMABLE_CHANGES = ("run_dir", "device", "log.", "truncation.iterations")
 """Config keys that may differ between a checkpoint and the run resuming it."""
 
 ProgressCallback = Callable[[dict[str, Any]], None]
@@ -186,6 +204,8 @@ class Trainer:
         self.warmup_uncertainty: list[list[float]] = []
         self.rollout_lengths: list[float] = []
         self.run_dir = Path(config.run_dir)
+        self._run_dir_lock = contextlib.ExitStack()
+        self._holds_run_dir = False
 
     # ----------------------------------------------------------------------------------------------------
     # setup
@@ -249,10 +269,13 @@ class Trainer:
         batch_size = self.config.optim.batch_size
         flops = 0.0
         counts = self.bootstrap_counts if plan.bootstrap else None
-        for _ in range(self.config.optim.minibatches_per_iteration):
+        first_nonfinite: torch.Tensor | None = None
+        for index in range(self.config.optim.minibatches_per_iteration):
             minibatch = draw_minibatch(self.generator, self.train_windows.num_windows, batch_size, counts)
             losses, steps, uncertainty = self._minibatch_loss(self.train_windows, minibatch, horizon, record)
-            total = sum(self._loss_weight(name) * value for name, value in losses.items())
+            weighted = torch.stack([self._loss_weight(name) * value for name, value in losses.items()])
+            first_nonfinite = _mark_nonfinite(first_nonfinite, weighted.detach(), index)
+            total = weighted.sum()
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
             distributed.all_reduce_gradients(self.model.parameters())  # each shard's loss is its part of the sum
@@ -277,6 +300,8 @@ class Trainer:
             self.warmup_uncertainty.append(mean_uncertainty.tolist())
         self.iteration += 1
         summed = distributed.all_reduce_sum(torch.stack(list(loss_sums.values()))).tolist()  # adds the shards' parts
+        assert first_nonfinite is not None  # minibatches_per_iteration >= 1
+        self._check_finite(dict(zip(loss_sums, summed, strict=True)), first_nonfinite)
         metrics = {f"world_model/loss_{name}": value / count for name, value in zip(loss_sums, summed, strict=True)}
         metrics.update(
             {
@@ -295,6 +320,47 @@ class Trainer:
         self.elapsed_seconds += time.perf_counter() - start
         metrics["world_model/wall_time_s"] = self.elapsed_seconds
         return metrics
+
+    def _check_finite(self, loss_sums: dict[str, float], first_nonfinite: torch.Tensor) -> None:
+        """Stops the run before anything of this iteration is logged or saved when a weighted loss term or a
+        parameter is NaN or infinite.
+
+        Args:
+            loss_sums: Each term's unweighted loss summed over the iteration (all processes).
+            first_nonfinite: Per term (same order), the first minibatch (this process) at which its weighted value
+                was non-finite, -1 where never. Shape: (K,) int64.
+
+        Raises:
+            NonFiniteTrainingError: Naming the iteration, the terms (earliest first) and the parameters.
+        """
+        weights = {name: self._loss_weight(name) for name in loss_sums}
+        bad_terms = [name for name, value in loss_sums.items() if not math.isfinite(weights[name] * value)]
+        bad_params = nonfinite_parameters(self.model)
+        if not bad_terms and not bad_params:
+            return
+        first = dict(zip(loss_sums, first_nonfinite.tolist(), strict=True))
+        minibatches = self.config.optim.minibatches_per_iteration
+        bad_terms.sort(key=lambda name: first[name] if first[name] >= 0 else minibatches)
+        described = []
+        for name in bad_terms:
+            text = f"world_model/loss_{name}"
+            if not math.isfinite(weights[name]):
+                text += f" (weight {weights[name]})"
+            if first[name] >= 0:
+                text += f" from minibatch {first[name] + 1} of {minibatches}"
+            described.append(text)
+        found = [f"non-finite {', '.join(described)}"] if described else []
+        if bad_params:
+            found.append(f"non-finite parameters {name_some(bad_params)}")
+        raise NonFiniteTrainingError(
+            f"world-model training diverged at iteration {self.iteration}: {'; '.join(found)}; nothing of it was "
+            f"written and {self._last_checkpoint_text()}; lower optim.lr or check optim.weight_decay, "
+            "optim.grad_clip and the loss weights, then train into a new run_dir"
+        )
+
+    def _last_checkpoint_text(self) -> str:
+        path = self.run_dir / "checkpoint.pt"
+        return f"the last good checkpoint {path} is kept" if path.exists() else f"{path} was never written"
 
     def validate(self) -> dict[str, float]:
         """Validation RMSE (normalized units) and uncertainty per forecast step, full horizon, no truncation."""
@@ -320,10 +386,30 @@ class Trainer:
     # the run
 
     def fit(self) -> dict[str, float]:
-        """Trains until the schedule's last iteration, resuming where a checkpoint left off."""
+        """Trains until the schedule's last iteration, resuming where a checkpoint left off.
+
+        The run folder is locked for the whole run (:class:`~worldmodel.lock.FolderLock`), and ``metrics.jsonl``
+        first loses its rows past the current iteration (all of them on a fresh start): rows that a run killed
+        after its last checkpoint logged are recomputed, never duplicated.
+
+        Raises:
+            FolderLockedError: If another process trains into the same run folder.
+            NonFiniteTrainingError: If a loss or the parameters become non-finite (the last checkpoint is kept).
+        """
         main = distributed.is_main()
-        if main:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._hold_run_dir()
+        try:
+            if main:
+                drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
+            metrics = self._train_to_end()
+            if main:
+                self.write_calibration()
+        finally:
+            self._release_run_dir()
+        return metrics
+
+    def _train_to_end(self) -> dict[str, float]:
+        main = distributed.is_main()
         metrics: dict[str, float] = {}
         total = self.schedule.total_iterations
         tensorboard = self.config.log.tensorboard
@@ -345,9 +431,17 @@ class Trainer:
                             **metrics,
                         }
                     )
-        if main:
-            self.write_calibration()
         return metrics
+
+    def _hold_run_dir(self) -> None:
+        """Locks the run folder (rank 0) until :meth:`_release_run_dir`; a second call while held does nothing."""
+        if distributed.is_main() and not self._holds_run_dir:
+            self._run_dir_lock.enter_context(FolderLock(self.run_dir, "train-wm"))
+            self._holds_run_dir = True
+
+    def _release_run_dir(self) -> None:
+        self._run_dir_lock.close()
+        self._holds_run_dir = False
 
     def calibration(self) -> dict[str, float]:
         """anchor@k thresholds: median over the full-horizon warm-up iterations of the uncertainty at step k."""
@@ -401,17 +495,38 @@ class Trainer:
         }
 
     def save_checkpoint(self, path: str | Path) -> Path:
+        """Writes the checkpoint atomically.
+
+        Raises:
+            NonFiniteTrainingError: If a parameter is NaN or infinite (nothing is written).
+        """
+        bad = nonfinite_parameters(self.model)
+        if bad:
+            raise NonFiniteTrainingError(
+                f"{path} not written: the world model's parameters {name_some(bad)} are not finite at iteration "
+                f"{self.iteration}; lower optim.lr or check optim.weight_decay and the loss weights"
+            )
         return atomic_torch_save(path, self.state_dict())
 
     def resume_if_possible(self) -> bool:
         """Continues from ``run_dir/checkpoint.pt`` when it exists; returns whether it did.
 
-        Where the run folder moved, the device changed, logging changed or ``schedule.iterations`` grew,
-        training resumes; any other change to the config is refused.
+        Where the run folder moved, the device changed, logging changed or ``truncation.iterations`` grew,
+        training resumes; any other change to the config is refused. The run folder stays locked from here to
+        the end of :meth:`fit`.
 
         Raises:
             ConfigError: If the checkpoint was written for other data or by a different config (keys named).
+            FolderLockedError: If another process trains into the same run folder.
         """
+        self._hold_run_dir()
+        try:
+            return self._resume_from_checkpoint()
+        except BaseException:
+            self._release_run_dir()
+            raise
+
+    def _resume_from_checkpoint(self) -> bool:
         path = self.run_dir / "checkpoint.pt"
         if not path.exists():
             return False
@@ -436,8 +551,6 @@ class Trainer:
                 "restore it or start a new run_dir"
             )
         self.load_state_dict(state, str(path))
-        if distributed.is_main():
-            drop_rows_after(self.run_dir / "metrics.jsonl", self.iteration)
         return True
 
     def load_state_dict(self, state: dict[str, Any], where: str = "checkpoint") -> None:
@@ -459,19 +572,28 @@ class Trainer:
         self.rollout_lengths = list(state["rollout_lengths"])
 
 
-def resolve_schedule(config: TrainConfig) -> ScheduleConfig:
+def _mark_nonfinite(first: torch.Tensor | None, weighted: torch.Tensor, index: int) -> torch.Tensor:
+    """Per loss term, the first minibatch index with a non-finite weighted value, -1 where none yet (on the
+    device: no host synchronisation per minibatch). Shapes: ``first`` (K,) int64 or None, ``weighted`` (K,)."""
+    if first is None:
+        first = torch.full(weighted.shape, -1, dtype=torch.long, device=weighted.device)
+    return torch.where(~torch.isfinite(weighted) & (first < 0), index, first)
+
+
+def resolve_schedule(config: TrainConfig) -> TruncationConfig:
     """The schedule with what it refers to filled in: the adaptive threshold and a scripted recording.
 
     Raises:
         ConfigError: If an adaptive run has no threshold or a scripted run no recording.
     """
-    schedule = config.schedule
+    schedule = config.truncation
     if schedule.mode == "adaptive" and schedule.threshold is None:
         schedule = dataclasses.replace(schedule, threshold=resolve_threshold(config))
     if schedule.mode == "scripted" and not schedule.scripted_lengths:
         if schedule.scripted_from is None:
             raise ConfigError(
-                "schedule.mode=scripted needs schedule.scripted_lengths=[...] or schedule.scripted_from=<run folder>"
+                "truncation.mode=scripted needs truncation.scripted_lengths=[...] or "
+                "truncation.scripted_from=<run folder>"
             )
         schedule = dataclasses.replace(schedule, scripted_lengths=recorded_lengths(schedule.scripted_from))
     return schedule
@@ -485,16 +607,16 @@ def recorded_lengths(run_dir: str | Path) -> list[int]:
     """
     path = Path(run_dir) / "metrics.jsonl"
     if not path.is_file():
-        raise ConfigError(f"schedule.scripted_from: {path} does not exist; point it at a finished train-wm run")
+        raise ConfigError(f"truncation.scripted_from: {path} does not exist; point it at a finished train-wm run")
     rows = sorted(read_jsonl(path), key=lambda row: row["step"])
     lengths = [max(1, round(row["world_model/rollout_length"])) for row in rows if "world_model/rollout_length" in row]
     if not lengths:
-        raise ConfigError(f"schedule.scripted_from: {path} holds no world_model/rollout_length rows")
+        raise ConfigError(f"truncation.scripted_from: {path} holds no world_model/rollout_length rows")
     return lengths
 
 
 def resolve_threshold(config: TrainConfig) -> float:
-    """The adaptive threshold T: ``schedule.threshold``, else the frozen one in ``schedule.threshold_file``.
+    """The adaptive threshold T: ``truncation.threshold``, else the frozen one in ``truncation.threshold_file``.
 
     The file's entry must come from the task and state layout of ``data.path`` (a warning where only the
     dataset differs; see :func:`~worldmodel.thresholds.check_source`).
@@ -503,12 +625,12 @@ def resolve_threshold(config: TrainConfig) -> float:
         ConfigError: If neither is set, the file lacks this estimator's anchor, or it was calibrated on another
             task or state layout.
     """
-    schedule = config.schedule
+    schedule = config.truncation
     if schedule.threshold is not None:
         return schedule.threshold
     if schedule.threshold_file is None:
         raise ConfigError(
-            "schedule.mode=adaptive needs a threshold T: set schedule.threshold=<value> or "
-            "schedule.threshold_file=<thresholds.yaml written by mopo calibrate> (with schedule.anchor=k)"
+            "truncation.mode=adaptive needs a threshold T: set truncation.threshold=<value> or "
+            "truncation.threshold_file=<thresholds.yaml written by mopo calibrate> (with truncation.anchor=k)"
         )
     return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor, config.data.path)

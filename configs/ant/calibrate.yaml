@@ -1,7 +1,7 @@
-# anchor@k thresholds at paper scale: 3 warm-up runs of the fixed-32 config (the warm-up is the same for
-# every schedule), median over the 10 full-horizon warm-up iterations, averaged over the seeds.
-# For MC Dropout pass train_config=configs/ant/wm_mc_dropout_p08.yaml.
-train_config: configs/ant/wm_fixed32.yaml
+# anchor@k thresholds at paper scale: 3 warm-up runs of fixed-32 (the warm-up is the same for every variant),
+# median over the 10 full-horizon warm-up iterations, averaged over the seeds. For MC Dropout:
+# train_config=[configs/ant/wm.yaml,configs/wm/mc_dropout.yaml] train_overrides=[model.dropout=0.8].
+train_config: [configs/ant/wm.yaml, configs/wm/fixed32.yaml]
 seeds: 3
 anchors: [2, 4, 6, 8]
 output: configs/ant/thresholds.yaml

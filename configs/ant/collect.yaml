@@ -10,7 +10,4 @@ device: cpu
 max_segment_length: 1000
 out_dir: runs/collect/ant_quick
 actor:
-  # 0.5 rather than 1.0: with std 1 the random Ant jumps out of the healthy height range within ~60
-  # steps, so most segments are shorter than one 64-row window (measured on the quick config: mean
-  # segment 59 rows, 1,648 windows; with 0.5: mean 244 rows, 2,713 windows, return -61 -> +57).
-  init_std: 0.5
+  init_std: 0.5   # not 1.0: the random robot falls within tens of steps (configs/README.md)

@@ -1,7 +1,5 @@
 # MOPO-PPO in an Ant world model at paper scale (GPU): 4096 imagined envs, 160-step imagination horizon,
-# reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (mopo/train.py, mopo/penalty.py).
-# lambda = 1 means a penalty of one reward unit per step at the calibrated uncertainty (u = u_ref: the world
-# model's adaptive threshold T, else its validation u at forecast step 2; worldmodel/reference.py).
+# reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (lambda and u_ref: configs/README.md).
 # `mopo train-policy --config configs/ant/mopo.yaml world_model=runs/wm/ant_adaptive lambda=1.0`
 world_model: runs/wm/ant_adaptive
 imagination:

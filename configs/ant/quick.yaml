@@ -1,10 +1,14 @@
 # The README's main job on 2 CPU cores (`mopo pipeline --config configs/ant/quick.yaml`): collect ~100k Ant
 # transitions with PPO, train the adaptive anchor@2 world model and the fixed-32 baseline beside it, sweep lambda
-# in {0, 1, 5}, evaluate in MuJoCo, and write runs/pipeline/ant_quick/report/.
+# in {0, 0.5, 1, 2, 5}, evaluate in MuJoCo, and write runs/pipeline/ant_quick/report/.
 out: runs/pipeline/ant_quick
 collect: configs/ant/collect.yaml
-world_model: configs/ant/wm_adaptive_quick.yaml
+world_model:
+  name: wm_adaptive_quick
+  config: [configs/ant/wm.yaml, configs/wm/adaptive.yaml, configs/ant/wm_quick.yaml]
 # fixed-32 on the same data with the same seed; report.md opens with the two compared (table, figures, verdict).
-baseline_world_model: configs/ant/wm_fixed32_quick.yaml
+baseline_world_model:
+  name: wm_fixed32_quick
+  config: [configs/ant/wm.yaml, configs/wm/fixed32.yaml, configs/ant/wm_quick.yaml]
 compare_seeds: 1
 sweep: configs/ant/sweep_quick.yaml

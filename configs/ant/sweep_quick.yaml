@@ -1,6 +1,5 @@
 # lambda sweep sized for 2 CPU cores: the paper's 5 penalties x 1 seed of mopo_quick.yaml.
-# lambda is dimensionless (penalty lambda * u / u_ref, imagination.penalty: normalized): lambda = 1 costs one
-# reward unit per step at the world model's calibrated uncertainty u_ref (recorded in each cell's run.json).
+# u_ref, which makes lambda dimensionless, is recorded in each cell's run.json (configs/README.md).
 base: mopo_quick.yaml
 lambdas: [0.0, 0.5, 1.0, 2.0, 5.0]
 seeds: 1

@@ -19,7 +19,4 @@ critic:
   hidden_dims: [128, 128, 128]
 actor:
   hidden_dims: [128, 128, 128]
-  # 0.5 rather than Isaac Lab's 1.0: with std 1 the stiff PD (kp 300, saturating at |a| > 0.53) makes the random
-  # robot fall within ~30 steps (quick config measured: mean segment 30 rows, 689 windows of 64 rows; with 0.5:
-  # mean segment 151 rows, 2,335 windows, same 101,376 transitions, 29 s on 2 cores).
-  init_std: 0.5
+  init_std: 0.5   # not 1.0: the random robot falls within tens of steps (configs/README.md)

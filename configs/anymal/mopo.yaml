@@ -1,7 +1,5 @@
 # MOPO-PPO in an ANYmal-D world model at paper scale (GPU): 4096 imagined envs, 160-step imagination horizon,
-# reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (mopo/train.py, mopo/penalty.py).
-# lambda = 1 means a penalty of one reward unit per step at the calibrated uncertainty (u = u_ref: the world
-# model's adaptive threshold T, else its validation u at forecast step 2; worldmodel/reference.py).
+# reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (lambda and u_ref: configs/README.md).
 # Velocity commands are not in the dataset: the imagination draws them per env and resamples them every 10 s
 # (the task context, envs/anymal.py); contacts for the reward come from the model's contact head.
 # Termination `either`: the learned termination head (base contact, which no state-only rule sees) OR the

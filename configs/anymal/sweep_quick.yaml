@@ -1,5 +1,4 @@
 # lambda sweep sized for 2 CPU cores: the paper's 5 penalties x 1 seed of mopo_quick.yaml.
-# lambda is dimensionless (penalty lambda * u / u_ref, imagination.penalty: normalized).
 base: mopo_quick.yaml
 lambdas: [0.0, 0.5, 1.0, 2.0, 5.0]
 seeds: 1

@@ -12,7 +12,7 @@ import torch
 from envs import make_task
 from envs.collect import CollectConfig, CollectProgress, collect
 from worldmodel.config import ConfigError, load_config
-from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset import EndReason, TrajectoryDataset
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "ant"
 
@@ -60,14 +60,15 @@ def test_stored_transitions_agree_with_the_simulator(collection) -> None:
     dataset = TrajectoryDataset.open(out / "dataset")
     task = make_task("ant")
     env = task.make_env(seed=0)
-    worst_one_step, worst_open_loop = 0.0, 0.0
+    worst_one_step, worst_open_loop, reward_errors = 0.0, 0.0, []
     for i in range(dataset.num_segments):
         segment = dataset.segment(i)
         states, actions = segment["states"], segment["actions"]
         for t in range(len(states) - 1):  # one step from every stored state
             task.set_state(env, states[t])
-            obs, *_ = env.step(actions[t])
+            obs, reward, *_ = env.step(actions[t])
             worst_one_step = max(worst_one_step, float(np.abs(obs - states[t + 1]).max()))
+            reward_errors.append(abs(float(reward) - float(segment["rewards"][t])))
         task.set_state(env, states[0])  # open loop over the first 10 steps
         for t in range(min(10, len(states) - 1)):
             obs, *_ = env.step(actions[t])
@@ -76,7 +77,28 @@ def test_stored_transitions_agree_with_the_simulator(collection) -> None:
     # warm start differs after set_state; measured ~1e-6 for one step. Open loop, the differences grow
     # through contacts, so 10 steps get 1e-3. A shifted row or a wrong action gives errors >= 1e-2.
     assert worst_one_step < 1e-4, worst_one_step
-    assert worst_open_loop < 1e-3, worst_open_loop
+    # The stored reward is the simulator's. Replayed after set_state, Ant's forward term (torso x displacement / dt)
+    # inherits the solver's warm-start difference through contacts: measured median 6e-4, max 0.06 over 320 steps.
+    # Rewards stored one row off would differ by 0.58 in median (measured step-to-step change of the reward).
+    assert np.median(reward_errors) < 3e-3 and max(reward_errors) < 0.15, (np.median(reward_errors), max(reward_errors))
+
+
+def test_end_reasons_and_rewards_agree_with_the_stream(collection) -> None:
+    _, out, _ = collection
+    dataset = TrajectoryDataset.open(out / "dataset")
+    reasons = dataset.segment_end_reasons
+    last = dataset.segment_starts + dataset.segment_lengths - 1
+    np.testing.assert_array_equal(dataset.terminated[last], reasons == EndReason.TERMINATED)
+    assert (dataset.segment_lengths[reasons == EndReason.SEGMENT_CAP] == 30).all()
+    assert (reasons == EndReason.SEGMENT_CAP).any() and (reasons == EndReason.TERMINATED).any()
+    assert (reasons == EndReason.COLLECTION_END).sum() <= 4 and not (reasons == EndReason.TIME_OUT).any()  # 80 < 1000
+    assert not dataset.rewards[last].any(), "the last row of a segment has no step"
+    # behaviour.jsonl averages the same rewards per iteration (equal step counts), computed from the live stream.
+    steps = [json.loads(line)["mean_step_reward"] for line in (out / "behaviour.jsonl").read_text().splitlines()]
+    stored = np.delete(dataset.rewards, last).astype(np.float64)
+    assert (
+        abs(stored.mean() - np.mean(steps)) < 1e-5
+    )  # float32 storage of rewards of ~1    assert worst_open_loop < 1e-3, worst_open_loop
 
 
 def test_same_seed_same_dataset_and_refusal_to_overwrite(collection, tmp_path: Path) -> None:

@@ -63,8 +63,8 @@ def wm_run(ant_dataset, tmp_path_factory: pytest.TempPathFactory) -> Path:
     overrides = [
         *(f"data.path={ant_dataset.path}", f"run_dir={run_dir}", "device=cpu", "data.constant_dims=passthrough"),
         *("data.history=16", "data.forecast=8", "data.stride=16", "model.hidden_size=16", "model.num_layers=1"),
-        *("model.num_heads=2", "model.head_hidden=[16]", "schedule.mode=fixed", "schedule.fixed_horizon=8"),
-        *("schedule.iterations=2", "schedule.warmup_single_iterations=1", "schedule.warmup_full_iterations=1"),
+        *("model.num_heads=2", "model.head_hidden=[16]", "truncation.mode=fixed", "truncation.fixed_horizon=8"),
+        *("truncation.iterations=2", "truncation.warmup_single_iterations=1", "truncation.warmup_full_iterations=1"),
         *("optim.batch_size=8", "optim.minibatches_per_iteration=1", "log.val_windows=8", "log.tensorboard=false"),
     ]
     Trainer(load_config(TrainConfig, None, overrides)).fit()

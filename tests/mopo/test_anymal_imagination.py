@@ -185,7 +185,9 @@ class RecordingPolicy(torch.nn.Module):
 def test_oracle_gap_is_zero_for_anymal(anymal_world_model, anymal_data, anymal_task) -> None:
     config = SimEvalConfig(num_starts=4, horizon=12, seed=1)
     imagination = ImaginationConfig(history=HISTORY, device="cpu", termination="either")
-    oracle = SimEvaluator.oracle(config, imagination, anymal_world_model, anymal_data, anymal_task)
+    oracle = SimEvaluator.from_world_model(
+        config, imagination, anymal_world_model, anymal_data, anymal_task, oracle=True
+    )
     result = oracle.evaluate(RecordingPolicy(anymal_task.observation_dim, anymal_task.action_dim))
     oracle.close()
     assert result.gap["return"] == pytest.approx(0.0, abs=1e-5 * max(abs(result.simulated["return_mean"]), 1.0))

@@ -97,9 +97,11 @@ def variants(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     data = write_linear_dataset(folder / "linear")
     common = [f"data.path={data}", *TINY]
     fixed = folder / "fixed32.yaml"
-    fixed.write_text(yaml.safe_dump(parse_overrides([*common, "schedule.fixed_horizon=32"])))
+    fixed.write_text(yaml.safe_dump(parse_overrides([*common, "truncation.fixed_horizon=32"])))
     adaptive = folder / "adaptive.yaml"
-    adaptive.write_text(yaml.safe_dump(parse_overrides([*common, "schedule.mode=adaptive", "schedule.threshold=1e-6"])))
+    adaptive.write_text(
+        yaml.safe_dump(parse_overrides([*common, "truncation.mode=adaptive", "truncation.threshold=1e-6"]))
+    )
     return fixed, adaptive
 
 
@@ -139,7 +141,9 @@ def test_compare_writes_the_table_figures_and_resumes_cell_by_cell(variants, tmp
     assert again["summary"][1]["rmse_short"] == pytest.approx(adaptive["rmse_short"])
 
     # More iterations: each cell resumes from its checkpoint through the Trainer.
-    longer = run_compare(load_config(CompareConfig, None, [*args[1:], "seeds=1", "overrides=[schedule.iterations=9]"]))
+    longer = run_compare(
+        load_config(CompareConfig, None, [*args[1:], "seeds=1", "overrides=[truncation.iterations=9]"])
+    )
     assert [(c["status"], c["iteration"]) for c in longer["cells"]] == [("trained", 9), ("trained", 9)]
 
 

@@ -60,7 +60,7 @@ def imagination(**changes: object) -> ImaginationConfig:
 
 def test_oracle_gap_is_zero(world_model, data, task, policy) -> None:
     config = SimEvalConfig(num_starts=5, horizon=HORIZON, seed=1)
-    oracle = SimEvaluator.oracle(config, imagination(), world_model, data, task)
+    oracle = SimEvaluator.from_world_model(config, imagination(), world_model, data, task, oracle=True)
     result = oracle.evaluate(policy)
     oracle.close()
     simulated = result.simulated["return_mean"]
@@ -79,7 +79,7 @@ def test_world_model_gap_is_finite_and_report_is_complete(world_model, data, tas
     config = SimEvalConfig(num_starts=5, horizon=HORIZON, seed=1)
     evaluator = SimEvaluator.from_world_model(config, imagination(), world_model, data, task)
     result = evaluator.evaluate(policy)
-    oracle = SimEvaluator.oracle(config, imagination(), world_model, data, task)
+    oracle = SimEvaluator.from_world_model(config, imagination(), world_model, data, task, oracle=True)
     assert torch.equal(evaluator.histories.index, oracle.histories.index)  # the same starts on every evaluator
     for value in (result.gap["return"], result.imagined["return_mean"], result.simulated["return_mean"]):
         assert math.isfinite(value)

@@ -13,15 +13,9 @@ import pytest
 import torch
 from PIL import Image
 
-from envs.anymal import DEFAULT_JOINT_POS, quat_to_matrix
-from mopo.film import (
-    LABEL_HEIGHT,
-    offscreen_rendering_available,
-    pose_qpos,
-    quaternion_from_roll_pitch,
-    roll_pitch_from_gravity,
-    strip_figure,
-)
+from envs import make_task
+from envs.anymal import DEFAULT_JOINT_POS, quat_to_matrix, quaternion_from_roll_pitch, roll_pitch_from_gravity
+from mopo.film import LABEL_HEIGHT, offscreen_rendering_available, strip_figure
 from tests.mopo import test_anymal_imagination as shared
 
 # the session fixtures of the ANYmal imagination tests (a tiny real dataset and a tiny model), shared here
@@ -72,11 +66,20 @@ def test_pose_puts_joints_at_default_plus_state_and_the_base_at_the_origin(anyma
     states = np.zeros((2, anymal_task.state_dim))
     states[:, anymal_task.layout.projected_gravity] = [0.0, 0.0, -1.0]
     states[1, anymal_task.layout.joint_pos] = 0.1
-    qpos = pose_qpos(anymal_task, states, np.array([0.5, 0.6]))
-    np.testing.assert_allclose(qpos[:, 0:3], [[0.0, 0.0, 0.5], [0.0, 0.0, 0.6]])
+    reference = states.copy()
+    reference[:, anymal_task.layout.joint_pos] = 0.3  # another pose: another standing height
+    qpos = anymal_task.render_pose(states, reference=reference)
+    heights = anymal_task.physics_from_states(reference)[0][:, 2]  # set_state's height: the lowest foot touches
+    np.testing.assert_allclose(qpos[:, 0:3], np.stack([np.zeros(2), np.zeros(2), heights], axis=1))
+    assert not np.allclose(anymal_task.render_pose(states)[:, 2], heights)
     np.testing.assert_allclose(qpos[:, 3:7], [[1.0, 0.0, 0.0, 0.0]] * 2)
     np.testing.assert_allclose(qpos[0, 7:19], DEFAULT_JOINT_POS)
     np.testing.assert_allclose(qpos[1, 7:19], DEFAULT_JOINT_POS + 0.1)
+
+
+def test_tasks_that_cannot_be_posed_say_so() -> None:
+    with pytest.raises(NotImplementedError, match="'ant' cannot be filmed"):
+        make_task("ant").render_pose(np.zeros((1, 105)))
 
 
 def test_strip_has_one_frame_per_horizon_and_a_caption_row() -> None:

@@ -12,6 +12,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from envs.collect import CollectConfig, runner_config
+from mopo.episodes import END_CAUSES
 from mopo.imagination import ImaginationConfig, ImaginationEnv, make_imagination_env
 from worldmodel.config import ConfigError
 
@@ -95,6 +96,11 @@ def test_prediction_and_uncertainty_modes(make_env, uncertainty, prediction) -> 
         if uncertainty == "disagreement"
         else (members.log_std.exp().norm(dim=-1).amax(dim=0))
     )
+    guard_causes = torch.tensor(
+        [END_CAUSES.index("nonfinite_terminations"), END_CAUSES.index("out_of_range_terminations")]
+    )
+    rejected = torch.isin(extras["end_cause"], guard_causes)  # the guard rejected the prediction: u at the bound
+    expected_u = torch.where(rejected, torch.full_like(expected_u, env.penalty.max_uncertainty), expected_u)
     torch.testing.assert_close(extras["uncertainty"], expected_u)
     own = members.mean[heads, torch.arange(env.num_envs)]
     expected = {"random_head": own, "mean": members.mean.mean(dim=0)}.get(prediction)
@@ -176,7 +182,7 @@ def test_nonfinite_predictions_never_reach_ppo(make_env) -> None:
     state = env.state.clone()
     obs, rewards, dones, extras = env.step(random_actions(env))
     assert dones[3] == 1 and extras["log"]["/imagination/nonfinite_terminations"].item() == 1.0
-    assert torch.equal(extras["next_state"][3], state[3]) and extras["uncertainty"][3] == 0
+    assert torch.equal(extras["next_state"][3], state[3]) and extras["uncertainty"][3] == env.penalty.max_uncertainty
     for tensor in (obs["policy"], rewards, extras["uncertainty"], extras["next_state"], env.hidden):
         assert torch.isfinite(tensor).all()
 
@@ -227,3 +233,37 @@ def test_rsl_rl_ppo_trains_in_imagination_and_reloads(make_env, tmp_path) -> Non
     assert infos["imagination"]["penalty_lambda"] == 1.0
     obs = env.get_observations()
     torch.testing.assert_close(fresh.get_inference_policy()(obs), runner.get_inference_policy()(obs))
+
+
+def test_the_penalty_is_bounded_at_max_penalty_ratio_u_ref(make_env) -> None:
+    penalty = make_env(penalty_lambda=2.0).penalty
+    u_ref = penalty.reference.value
+    u = torch.tensor([0.5, 1.0, 100.0, 1e30]) * u_ref
+    # lambda * u / u_ref below the bound, lambda * 100 at and above it
+    torch.testing.assert_close(penalty(u), torch.tensor([1.0, 2.0, 200.0, 200.0]))
+    assert penalty.clipped(u).tolist() == [False, False, False, True] and penalty.max_penalty == pytest.approx(200.0)
+
+
+def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model) -> None:
+    """Members 1 and 2 predict 1e6 times their residual: finite, far out of the data; member 0 stays sane."""
+    honest_u_ref = make_env().penalty.reference.value
+    exploding = copy.deepcopy(world_model)
+    exploding.resolved_schedule = {"mode": "adaptive", "threshold": honest_u_ref}  # u_ref of the sane model
+    with torch.no_grad():
+        exploding.model.head[-1].weight[1:].mul_(1e6)
+    env = make_env(model=exploding, penalty_lambda=2.0)
+    bound = env.penalty.max_penalty
+    assert env.penalty.reference.value == honest_u_ref and bound == pytest.approx(200.0)
+    clipped = 0.0
+    for step in range(4):
+        _, rewards, _, extras = env.step(random_actions(env, step))
+        assert torch.isfinite(rewards).all()
+        # unbounded, lambda * u / u_ref would be about 1e12 here
+        assert (extras["uncertainty"] / honest_u_ref).max() > 1e6
+        assert (extras["penalty"] <= bound * (1 + 1e-6)).all()  # float32 rounding of (lambda / u_ref) * u
+        assert (rewards.abs() <= extras["raw_reward"].abs().max() + bound * (1 + 1e-6)).all()
+        clipped += extras["log"]["/imagination/penalty_clipped"].item()
+    counts = env.termination_counts()
+    # envs that drew member 0 observe in-range states whose u (the members' disagreement) is clipped; the others
+    # are out of range, rejected, and get u at the bound without counting as clipped
+    assert clipped > 0 and counts["out_of_range_terminations"] > 0

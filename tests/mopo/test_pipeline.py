@@ -22,7 +22,9 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "collect.yaml").write_text(collect)
     (tmp_path / "wm.yaml").write_text(yaml.safe_dump(parse_overrides(TINY_WM)))
     # The baseline: the same tiny model at the full 16-step horizon (the "fixed-32" of these 16-step windows).
-    (tmp_path / "wm_fixed16.yaml").write_text(yaml.safe_dump(parse_overrides([*TINY_WM, "schedule.fixed_horizon=16"])))
+    (tmp_path / "wm_fixed16.yaml").write_text(
+        yaml.safe_dump(parse_overrides([*TINY_WM, "truncation.fixed_horizon=16"]))
+    )
     cell = [
         o for o in tiny_overrides(Path("x"), Path("y")) if not o.startswith(("lambda=", "run_dir=", "world_model="))
     ]

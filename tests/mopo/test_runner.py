@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,8 @@ from rsl_rl.runners import OnPolicyRunner
 
 from envs.collect import CollectConfig
 from envs.ppo import runner_config
-from mopo.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks
+from mopo.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks, UpdateRecord
+from worldmodel.errors import NonFiniteTrainingError
 from worldmodel.metrics import JsonlWriter, MetricLogger, read_jsonl
 
 
@@ -115,3 +117,31 @@ def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> 
 def test_refuses_a_config_without_mopo_ppo(make_env) -> None:
     with pytest.raises(ValueError, match=r"algorithm\.class_name is 'PPO'; pass runner_config"):
         MopoRunner(make_env(horizon=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
+
+
+def test_a_diverging_policy_stops_before_its_checkpoint(make_env, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    runner = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=None, device="cpu")
+    train(runner, 2, tmp_path, Recorder())  # a good checkpoint after iteration 2
+    good = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+
+    def diverge(record: UpdateRecord) -> None:  # runs first after iteration 3's update: it left a NaN weight
+        if runner.iterations_done == 2:
+            with torch.no_grad():
+                next(runner.alg.actor.parameters()).view(-1)[0] = math.nan
+
+    runner.alg.update_listeners.insert(0, diverge)
+    with pytest.raises(NonFiniteTrainingError, match=r"PPO diverged at iteration 3: non-finite parameters actor\."):
+        train(runner, 5, tmp_path, Recorder())
+    kept = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert kept["infos"]["completed_iterations"] == 2
+    for name, tensor in good["actor_state_dict"].items():
+        assert torch.equal(kept["actor_state_dict"][name], tensor)
+    steps = [row["step"] for row in read_jsonl(tmp_path / "metrics.jsonl") if "policy/learning_rate" in row]
+    assert steps == [1, 2]  # iteration 3 is not logged
+    with pytest.raises(NonFiniteTrainingError, match="not written"):
+        runner.save(str(tmp_path / "other.pt"))
+    assert not (tmp_path / "other.pt").exists()
+    # going on from the NaN weights, acting fails (torch's Normal refuses a NaN std): named the same way
+    with pytest.raises(NonFiniteTrainingError, match=r"PPO diverged at iteration 3: non-finite parameters actor\."):
+        train(runner, 5, tmp_path, Recorder())

@@ -13,7 +13,7 @@ import torch
 from onnx.reference import ReferenceEvaluator
 
 from mopo.evaluate import POLICY_METADATA, evaluate_policy, load_evaluate_config, load_policy
-from mopo.train import load_mopo_config, train_policy
+from mopo.train import MopoConfig, train_policy
 from worldmodel.config import ConfigError, load_config
 from worldmodel.metrics import read_jsonl
 from worldmodel.trainer import TrainConfig, Trainer
@@ -28,11 +28,11 @@ TINY_WM = [
     "model.num_layers=1",
     "model.num_heads=3",
     "model.head_hidden=[16]",
-    "schedule.mode=fixed",
-    "schedule.fixed_horizon=8",
-    "schedule.iterations=3",
-    "schedule.warmup_single_iterations=1",
-    "schedule.warmup_full_iterations=1",
+    "truncation.mode=fixed",
+    "truncation.fixed_horizon=8",
+    "truncation.iterations=3",
+    "truncation.warmup_single_iterations=1",
+    "truncation.warmup_full_iterations=1",
     "optim.batch_size=8",
     "optim.minibatches_per_iteration=2",
     "log.val_windows=8",
@@ -74,7 +74,7 @@ def tiny_overrides(wm_run: Path, run_dir: Path, *extra: str) -> list[str]:
 def trained(wm_run: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, list[dict]]:
     run_dir = tmp_path_factory.mktemp("mopo_policy") / "run"
     updates: list[dict] = []
-    summary = train_policy(load_mopo_config(None, tiny_overrides(wm_run, run_dir)), progress=updates.append)
+    summary = train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, run_dir)), progress=updates.append)
     return run_dir, summary, updates
 
 
@@ -134,8 +134,8 @@ def test_resume_continues_from_the_checkpoint(trained, wm_run: Path, tmp_path: P
     shutil.copytree(run_dir, copy)
     saved = torch.load(copy / "checkpoint.pt", weights_only=False)
     with pytest.raises(ConfigError, match="cannot resume"):
-        train_policy(load_mopo_config(None, tiny_overrides(wm_run, copy, "iterations=4", "lambda=2")))
-    summary = train_policy(load_mopo_config(None, tiny_overrides(wm_run, copy, "iterations=4")))
+        train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, copy, "iterations=4", "lambda=2")))
+    summary = train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, copy, "iterations=4")))
     assert summary["iterations"] == 4
     steps = [row["step"] for row in read_jsonl(copy / "metrics.jsonl") if "imagination/episode_raw_return" in row]
     assert steps == [1, 2, 3, 4]
@@ -161,14 +161,14 @@ def test_evaluate_a_trained_run(trained) -> None:
 
 def test_bad_input(wm_run: Path, tmp_path: Path, trained) -> None:
     with pytest.raises(ConfigError, match="world_model is empty"):
-        train_policy(load_mopo_config(None, [f"run_dir={tmp_path / 'a'}"]))
+        train_policy(load_config(MopoConfig, None, [f"run_dir={tmp_path / 'a'}"]))
     with pytest.raises(ConfigError, match=r"missing.*does not exist"):
-        train_policy(load_mopo_config(None, tiny_overrides(tmp_path / "missing", tmp_path / "b")))
+        train_policy(load_config(MopoConfig, None, tiny_overrides(tmp_path / "missing", tmp_path / "b")))
     with pytest.raises(ConfigError, match="λ must be a finite number >= 0"):
-        load_mopo_config(None, tiny_overrides(wm_run, tmp_path / "c", "lambda=-1"))
-    with pytest.raises(ConfigError, match="penalty_lambda must be finite and >= 0"):
-        load_mopo_config(None, ["imagination.penalty_lambda=-0.1"])
+        load_config(MopoConfig, None, tiny_overrides(wm_run, tmp_path / "c", "lambda=-1"))
+    with pytest.raises(ConfigError, match="penalty_lambda: λ must be a finite number >= 0"):
+        load_config(MopoConfig, None, ["imagination.penalty_lambda=-0.1"])
     with pytest.raises(ConfigError, match="unknown key"):
-        load_mopo_config(None, ["lamda=1"])
+        load_config(MopoConfig, None, ["lamda=1"])
     with pytest.raises(FileExistsError, match="resume=true"):
-        train_policy(load_mopo_config(None, tiny_overrides(wm_run, trained[0], "resume=false")))
+        train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, trained[0], "resume=false")))

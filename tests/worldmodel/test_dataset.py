@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from worldmodel.dataset import DatasetError, DatasetMeta, DatasetWriter, TrajectoryDataset
+from worldmodel.dataset import DatasetError, DatasetMeta, DatasetWriter, EndReason, TrajectoryDataset
 from worldmodel.io import provenance
 
 STATE_DIM, ACTION_DIM = 5, 2
@@ -358,3 +359,92 @@ def _poke(file: Path, offset: int, value: np.generic) -> None:
     with file.open("r+b") as handle:
         handle.seek(offset * value.itemsize)
         handle.write(value.tobytes())
+
+
+def _meta_with_rewards() -> DatasetMeta:
+    return dataclasses.replace(make_meta(has_termination=True), has_rewards=True, has_end_reasons=True)
+
+
+def test_rewards_and_end_reasons_round_trip(tmp_path: Path) -> None:
+    meta = _meta_with_rewards()
+    with DatasetWriter(tmp_path / "d", meta) as writer:
+        writer.append_segment(**make_segment(3, 0, meta), rewards=[1.0, 2.0, 9.0], end_reason=EndReason.TERMINATED)
+        writer.append_segment(**make_segment(2, 1, meta), rewards=[3.0, 9.0], end_reason=EndReason.SEGMENT_CAP)
+    dataset = TrajectoryDataset.open(tmp_path / "d")
+    np.testing.assert_array_equal(dataset.rewards, [1.0, 2.0, 0.0, 3.0, 0.0])  # last entries are padding
+    np.testing.assert_array_equal(dataset.segment_end_reasons, [EndReason.TERMINATED, EndReason.SEGMENT_CAP])
+    assert dataset.missing_fields() == [] and dataset.summary()["end_reasons"]["segment_cap"] == 1
+    assert set(dataset.segment(0)) == {"states", "actions", "terminated", "rewards"}
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"rewards": None}, r"rewards is required"),
+        ({"rewards": [1.0, 2.0]}, r"rewards should have shape \(4,\), got \(2,\)"),
+        ({"rewards": [0.0, np.nan, 0.0, 0.0]}, r"rewards has a non-finite value nan at row 1"),
+        ({"end_reason": 7}, r"end_reason should be an EndReason \[1, 2, 3, 4\], got 7"),
+        ({"end_reason": EndReason.TIME_OUT, "terminal": True}, r"end_reason TIME_OUT disagrees with terminated"),
+    ],
+)
+def test_bad_rewards_and_end_reasons_are_refused(tmp_path: Path, change: dict, match: str) -> None:
+    meta = _meta_with_rewards()
+    segment = {**make_segment(4, 1, meta), "rewards": np.zeros(4), "end_reason": EndReason.TIME_OUT}
+    if change.pop("terminal", False):
+        segment["terminated"] = np.array([0, 0, 0, 1], dtype=bool)
+    with DatasetWriter(tmp_path / "d", meta) as writer, pytest.raises(DatasetError, match=match):
+        writer.append_segment(**{**segment, **change})
+
+
+def test_a_format1_dataset_opens_without_the_new_columns(tmp_path: Path) -> None:
+    segments = write_dataset(tmp_path / "d", [3, 4], make_meta(has_termination=True))
+    _edit_json(tmp_path / "d" / "index.json", format_version=1)
+    meta = json.loads((tmp_path / "d" / "meta.json").read_text())
+    del meta["has_rewards"], meta["has_end_reasons"]
+    (tmp_path / "d" / "meta.json").write_text(json.dumps(meta))
+    dataset = TrajectoryDataset.open(tmp_path / "d")
+    assert_segments_equal(dataset, segments)
+    assert dataset.rewards is None and dataset.segment_end_reasons is None
+    assert dataset.missing_fields() == ["rewards", "end_reasons"]
+    _edit_json(tmp_path / "d" / "index.json", format_version=3)
+    with pytest.raises(DatasetError, match=r"'format_version' is 3; this code reads \[1, 2\]"):
+        TrajectoryDataset.open(tmp_path / "d")
+
+
+def test_end_reason_that_disagrees_with_the_termination_flag_is_found_on_open(tmp_path: Path) -> None:
+    meta = _meta_with_rewards()
+    with DatasetWriter(tmp_path / "d", meta) as writer:
+        writer.append_segment(**make_segment(3, 1, meta), rewards=np.zeros(3), end_reason=EndReason.TIME_OUT)
+    _poke(tmp_path / "d" / "segment_end.u8", 0, np.uint8(EndReason.TERMINATED))
+    with pytest.raises(DatasetError, match=r"segment 0 ends TERMINATED but its last row has terminated=False"):
+        TrajectoryDataset.open(tmp_path / "d")
+
+
+@pytest.mark.parametrize("state", ["between_renames", "closed_not_swapped", "swapped_not_cleaned"])
+def test_an_overwrite_cut_short_is_finished_by_the_next_writer(tmp_path: Path, state: str) -> None:
+    """The states a crash can leave inside close()'s swap, built on disk; no copy may be lost."""
+    write_dataset(tmp_path / "d", [3, 4])  # replaced: a complete newer copy had been committed
+    new = write_dataset(tmp_path / ".d.partial", [5], shifts=[7.0])  # a closed staging folder
+    if state == "between_renames":
+        os.replace(tmp_path / "d", tmp_path / ".d.replaced")
+    elif state == "swapped_not_cleaned":
+        os.replace(tmp_path / "d", tmp_path / ".d.replaced")
+        os.replace(tmp_path / ".d.partial", tmp_path / "d")
+    with DatasetWriter(tmp_path / "d", make_meta(), mode="append") as writer:
+        assert writer.num_segments == 1, "the newer, complete copy is the one in place"
+    assert_segments_equal(TrajectoryDataset.open(tmp_path / "d"), new)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
+
+
+def test_an_unfinished_overwrite_is_discarded_and_the_old_dataset_kept(tmp_path: Path) -> None:
+    old = write_dataset(tmp_path / "d", [3, 4])
+    meta = make_meta()
+    writer = DatasetWriter(tmp_path / "d", meta, overwrite=True)
+    writer.append_segment(**make_segment(5, 9, meta))
+    writer.flush()
+    del writer  # dropped without close: the staging folder is not closed
+    assert_segments_equal(TrajectoryDataset.open(tmp_path / "d"), old)
+    with DatasetWriter(tmp_path / "d", meta, overwrite=True):
+        assert not (tmp_path / ".d.partial" / "states.f32").stat().st_size, "the unfinished staging was cleared"
+    assert TrajectoryDataset.open(tmp_path / "d").num_segments == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]

@@ -24,10 +24,10 @@ from worldmodel.trainer import Trainer
 # 2 bootstrap single-step iterations, 1 full-horizon one, then adaptive main iterations whose batch-mean u
 # (about 0.016 at step 1, 0.028 at step 32 on this data) crosses T = 0.021 mid-rollout: they stop near step 20.
 ADAPTIVE = [
-    "schedule.mode=adaptive",
-    "schedule.threshold=0.021",
-    "schedule.warmup_single_iterations=2",
-    "schedule.warmup_full_iterations=1",
+    "truncation.mode=adaptive",
+    "truncation.threshold=0.021",
+    "truncation.warmup_single_iterations=2",
+    "truncation.warmup_full_iterations=1",
 ]
 ITERATIONS = 5
 PROCESSES = 2
@@ -52,7 +52,7 @@ def _train_rank(rank: int, port: int, dataset: Path, run_dir: Path, out: Path) -
     torch.set_num_threads(1)
     updates: list[dict[str, Any]] = []
     trainer = Trainer(
-        tiny_config(dataset, run_dir, *ADAPTIVE, f"schedule.iterations={ITERATIONS}"), progress=updates.append
+        tiny_config(dataset, run_dir, *ADAPTIVE, f"truncation.iterations={ITERATIONS}"), progress=updates.append
     )
     trainer.fit()
     result = {"lengths": trainer.rollout_lengths, "model": trainer.model.state_dict(), "progress": len(updates)}
@@ -92,7 +92,7 @@ def one_process(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> tupl
     """One process, same global minibatch, one iteration longer: metrics and parameters after every iteration,
     and the rollout lengths."""
     config = tiny_config(
-        dataset, tmp_path_factory.mktemp("single") / "run", *ADAPTIVE, f"schedule.iterations={ITERATIONS + 1}"
+        dataset, tmp_path_factory.mktemp("single") / "run", *ADAPTIVE, f"truncation.iterations={ITERATIONS + 1}"
     )
     trainer = Trainer(config)
     metrics, params = [], []
@@ -135,7 +135,7 @@ def test_one_process_resumes_a_two_process_checkpoint(
     metrics, params, lengths = one_process
     resumed_dir = tmp_path / "run"
     shutil.copytree(run_dir, resumed_dir)
-    trainer = Trainer(tiny_config(dataset, resumed_dir, *ADAPTIVE, f"schedule.iterations={ITERATIONS + 1}"))
+    trainer = Trainer(tiny_config(dataset, resumed_dir, *ADAPTIVE, f"truncation.iterations={ITERATIONS + 1}"))
     assert trainer.resume_if_possible() and trainer.iteration == ITERATIONS
     for name, value in trainer.model.state_dict().items():
         torch.testing.assert_close(value, ranks[0]["model"][name], rtol=0, atol=0)

@@ -22,7 +22,7 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("eval")
     data = write_linear_dataset(root / "data", segments=32, length=160)
     run = root / "run"
-    Trainer(tiny_config(data, run, "schedule.iterations=6")).fit()
+    Trainer(tiny_config(data, run, "truncation.iterations=6")).fit()
     return run
 
 

@@ -6,9 +6,9 @@ from worldmodel.config import ConfigError
 from worldmodel.horizon import (
     Adaptive,
     Fixed,
-    ScheduleConfig,
     Scripted,
     TrainingSchedule,
+    TruncationConfig,
     rollout_length,
 )
 
@@ -67,26 +67,26 @@ def test_adaptive_rejects_bad_arguments() -> None:
     ],
 )
 def test_cumulative_rollout_steps_match_paper_accounting(overrides: dict, expected: int) -> None:
-    schedule = TrainingSchedule(ScheduleConfig(**overrides))
+    schedule = TrainingSchedule(TruncationConfig(**overrides))
     assert schedule.total_iterations == 150 and schedule.planned_rollout_steps() == expected
     total = sum(rollout_length(schedule.plan(i).horizon, _sequence([0.0] * 32)) for i in range(150))
     assert total == expected
 
 
 def test_phases_and_bootstrap() -> None:
-    schedule = TrainingSchedule(ScheduleConfig(mode="adaptive", threshold=0.1332))
+    schedule = TrainingSchedule(TruncationConfig(mode="adaptive", threshold=0.1332))
     plans = [schedule.plan(i) for i in (0, 49, 50, 59, 60, 149)]
     assert [p.phase for p in plans] == ["warmup_single"] * 2 + ["warmup_full"] * 2 + ["main"] * 2
     assert [p.bootstrap for p in plans] == [True, True, False, False, False, False]
     assert [p.horizon.max_steps for p in plans] == [1, 1, 32, 32, 32, 32]
     assert [p.phase_index for p in plans] == [0, 0, 1, 1, 2, 2]
     assert isinstance(plans[-1].horizon, Adaptive) and plans[-1].horizon.threshold == 0.1332
-    rwmu = TrainingSchedule(ScheduleConfig(mode="rwmu"))
+    rwmu = TrainingSchedule(TruncationConfig(mode="rwmu"))
     assert rwmu.phase_for_iteration(0) == "main" and not rwmu.plan(0).bootstrap
 
 
 def test_adaptive_main_phase_needs_threshold() -> None:
-    schedule = TrainingSchedule(ScheduleConfig(mode="adaptive"))
+    schedule = TrainingSchedule(TruncationConfig(mode="adaptive"))
     assert schedule.plan(59).phase == "warmup_full"
     with pytest.raises(ConfigError, match="without a threshold"):
         schedule.plan(60)
@@ -95,7 +95,7 @@ def test_adaptive_main_phase_needs_threshold() -> None:
 
 def test_scripted_replays_recorded_lengths() -> None:
     recorded = [1] * 50 + [32] * 10 + [4, 5, 9, 32]
-    schedule = TrainingSchedule(ScheduleConfig(mode="scripted", scripted_lengths=recorded))
+    schedule = TrainingSchedule(TruncationConfig(mode="scripted", scripted_lengths=recorded))
     lengths = [rollout_length(schedule.plan(i).horizon, _sequence([1.0] * 32)) for i in range(64)]
     assert lengths == recorded
     assert not schedule.plan(61).horizon.needs_uncertainty
@@ -106,6 +106,6 @@ def test_scripted_replays_recorded_lengths() -> None:
 
 
 def test_horizons_must_fit_the_windows() -> None:
-    assert TrainingSchedule(ScheduleConfig(mode="rwmu"), forecast=16).plan(0).horizon.max_steps == 16
+    assert TrainingSchedule(TruncationConfig(mode="rwmu"), forecast=16).plan(0).horizon.max_steps == 16
     with pytest.raises(ConfigError, match="windows hold 16"):
-        TrainingSchedule(ScheduleConfig(mode="fixed", fixed_horizon=32), forecast=16)
+        TrainingSchedule(TruncationConfig(mode="fixed", fixed_horizon=32), forecast=16)

@@ -14,9 +14,7 @@ from worldmodel.model import (
     WorldModel,
     auxiliary_losses,
     gaussian_nll,
-    load_model,
     mse,
-    save_model,
     state_loss,
 )
 from worldmodel.uncertainty import epistemic
@@ -170,23 +168,6 @@ def test_mc_dropout_width_matches_ensemble_capacity() -> None:
     head_params = [sum(p.numel() for p in m.head.parameters()) for m in (ensemble, dropout)]
     assert abs(head_params[1] / head_params[0] - 1) < 0.01
     assert dropout.num_members == 10
-
-
-@pytest.mark.parametrize("name", list(VARIANTS))
-def test_save_load_round_trip(name: str, tmp_path) -> None:
-    model = _model(name)
-    states, actions = _history()
-    path = save_model(tmp_path / "wm.pt", model, extra={"normalizer": {"x": 1}})
-    loaded = load_model(path)
-    assert loaded.config == model.config
-    torch.manual_seed(5)
-    expected, _ = model.encode(states, actions)
-    torch.manual_seed(5)
-    got, _ = loaded.encode(states, actions)
-    torch.testing.assert_close(got.mean, expected.mean)
-    assert torch.load(path, weights_only=False)["normalizer"] == {"x": 1}
-    with pytest.raises(FileNotFoundError, match="does not exist"):
-        load_model(tmp_path / "missing.pt")
 
 
 def test_config_validation() -> None:

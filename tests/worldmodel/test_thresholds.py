@@ -33,7 +33,7 @@ def thresholds(data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One tiny calibration run on ``data``."""
     folder = tmp_path_factory.mktemp("calibrate")
     train_yaml = folder / "train.yaml"
-    train_yaml.write_text("schedule:\n  mode: adaptive\n")
+    train_yaml.write_text("truncation:\n  mode: adaptive\n")
     config = CalibrateConfig(
         train_config=str(train_yaml),
         train_overrides=[f"data.path={data}", *TINY],
@@ -47,7 +47,7 @@ def thresholds(data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def adaptive_trainer(data: Path, thresholds: Path, run_dir: Path) -> Trainer:
-    return Trainer(tiny_config(data, run_dir, "schedule.mode=adaptive", f"schedule.threshold_file={thresholds}"))
+    return Trainer(tiny_config(data, run_dir, "truncation.mode=adaptive", f"truncation.threshold_file={thresholds}"))
 
 
 def source_warnings(record: list[warnings.WarningMessage]) -> list[str]:

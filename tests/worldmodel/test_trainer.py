@@ -56,10 +56,10 @@ TINY = [
     "model.num_layers=1",
     "model.num_heads=3",
     "model.head_hidden=[16]",
-    "schedule.mode=fixed",
-    "schedule.iterations=8",
-    "schedule.warmup_single_iterations=3",
-    "schedule.warmup_full_iterations=2",
+    "truncation.mode=fixed",
+    "truncation.iterations=8",
+    "truncation.warmup_single_iterations=3",
+    "truncation.warmup_full_iterations=2",
     "optim.batch_size=8",
     "optim.minibatches_per_iteration=2",
     "log.val_windows=16",
@@ -73,7 +73,7 @@ def tiny_config(dataset_path: Path, run_dir: Path, *overrides: str) -> TrainConf
 
 
 def test_fixed_schedule_accounting_and_logs(dataset_path: Path, tmp_path: Path) -> None:
-    config = tiny_config(dataset_path, tmp_path / "run", "schedule.mode=fixed", "schedule.fixed_horizon=8")
+    config = tiny_config(dataset_path, tmp_path / "run", "truncation.mode=fixed", "truncation.fixed_horizon=8")
     trainer = Trainer(config)
     trainer.fit()
     # 3 single-step + 2 full-horizon (32) + 3 main at 8 steps, as in the paper's accounting.
@@ -90,7 +90,9 @@ def test_fixed_schedule_accounting_and_logs(dataset_path: Path, tmp_path: Path) 
 @pytest.mark.parametrize(("threshold", "expected"), [(0.0, 4), (1e9, 32)])
 def test_adaptive_truncation_bounds(dataset_path: Path, tmp_path: Path, threshold: float, expected: int) -> None:
     """T = 0 stops every rollout at h_min = 4; an unreachable T runs to h_max = 32."""
-    config = tiny_config(dataset_path, tmp_path / "run", "schedule.mode=adaptive", f"schedule.threshold={threshold}")
+    config = tiny_config(
+        dataset_path, tmp_path / "run", "truncation.mode=adaptive", f"truncation.threshold={threshold}"
+    )
     trainer = Trainer(config)
     trainer.fit()
     assert trainer.rollout_lengths[5:] == [expected] * 3
@@ -98,31 +100,31 @@ def test_adaptive_truncation_bounds(dataset_path: Path, tmp_path: Path, threshol
 
 def test_scripted_replays_a_recorded_adaptive_run(dataset_path: Path, tmp_path: Path) -> None:
     adaptive = Trainer(
-        tiny_config(dataset_path, tmp_path / "adaptive", "schedule.mode=adaptive", "schedule.threshold=0.3")
+        tiny_config(dataset_path, tmp_path / "adaptive", "truncation.mode=adaptive", "truncation.threshold=0.3")
     )
     adaptive.fit()
     scripted = Trainer(
         tiny_config(
             dataset_path,
             tmp_path / "scripted",
-            "schedule.mode=scripted",
-            f"schedule.scripted_from={tmp_path / 'adaptive'}",
+            "truncation.mode=scripted",
+            f"truncation.scripted_from={tmp_path / 'adaptive'}",
         )
     )
     scripted.fit()
     assert scripted.rollout_lengths == [round(length) for length in adaptive.rollout_lengths]
     with pytest.raises(ConfigError, match="scripted_from"):
-        Trainer(tiny_config(dataset_path, tmp_path / "x", "schedule.mode=scripted"))
+        Trainer(tiny_config(dataset_path, tmp_path / "x", "truncation.mode=scripted"))
 
 
 def test_single_step_warmup_learns_the_linear_system(dataset_path: Path, tmp_path: Path) -> None:
     config = tiny_config(
         dataset_path,
         tmp_path / "run",
-        "schedule.mode=fixed",
-        "schedule.iterations=100",
-        "schedule.warmup_single_iterations=100",
-        "schedule.warmup_full_iterations=0",
+        "truncation.mode=fixed",
+        "truncation.iterations=100",
+        "truncation.warmup_single_iterations=100",
+        "truncation.warmup_full_iterations=0",
         "loss.state=mse",
         "optim.batch_size=32",
         "optim.lr=3e-3",
@@ -154,18 +156,18 @@ def test_calibration_is_the_median_over_full_warmup_iterations(dataset_path: Pat
 
 def test_resume_continues_as_if_never_stopped(dataset_path: Path, tmp_path: Path) -> None:
     straight = Trainer(
-        tiny_config(dataset_path, tmp_path / "straight", "schedule.mode=adaptive", "schedule.threshold=0.01")
+        tiny_config(dataset_path, tmp_path / "straight", "truncation.mode=adaptive", "truncation.threshold=0.01")
     )
     straight.fit()
 
     interrupted = Trainer(
-        tiny_config(dataset_path, tmp_path / "resumed", "schedule.mode=adaptive", "schedule.threshold=0.01")
+        tiny_config(dataset_path, tmp_path / "resumed", "truncation.mode=adaptive", "truncation.threshold=0.01")
     )
     for _ in range(4):
         interrupted.train_iteration()
     interrupted.save_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
     resumed = Trainer(
-        tiny_config(dataset_path, tmp_path / "resumed", "schedule.mode=adaptive", "schedule.threshold=0.01")
+        tiny_config(dataset_path, tmp_path / "resumed", "truncation.mode=adaptive", "truncation.threshold=0.01")
     )
     assert resumed.resume_if_possible() and resumed.iteration == 4
     resumed.fit()
@@ -186,7 +188,7 @@ def test_resume_refuses_a_dataset_that_grew(tmp_path: Path) -> None:
 
 
 def test_checkpoint_round_trip_loads_a_ready_model(dataset_path: Path, tmp_path: Path) -> None:
-    trainer = Trainer(tiny_config(dataset_path, tmp_path / "run", "schedule.mode=fixed"))
+    trainer = Trainer(tiny_config(dataset_path, tmp_path / "run", "truncation.mode=fixed"))
     trainer.fit()
     loaded = load_world_model(tmp_path / "run", "cpu")
     assert loaded.meta.layout == {"position": (0, 2), "velocity": (2, 4)}
@@ -197,30 +199,30 @@ def test_checkpoint_round_trip_loads_a_ready_model(dataset_path: Path, tmp_path:
 
 def test_bad_input_is_named(dataset_path: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="needs a threshold"):
-        Trainer(tiny_config(dataset_path, tmp_path / "a", "schedule.mode=adaptive"))
+        Trainer(tiny_config(dataset_path, tmp_path / "a", "truncation.mode=adaptive"))
     with pytest.raises(ConfigError, match="unknown key"):
         tiny_config(dataset_path, tmp_path / "a", "optim.learning_rate=1")
     # A checkpoint made for another dataset layout is refused.
-    Trainer(tiny_config(dataset_path, tmp_path / "b", "schedule.mode=fixed")).save_checkpoint(
+    Trainer(tiny_config(dataset_path, tmp_path / "b", "truncation.mode=fixed")).save_checkpoint(
         tmp_path / "other" / "checkpoint.pt"
     )
     other_data = write_linear_dataset(tmp_path / "other_data")
     meta_file = other_data / "meta.json"
     meta_file.write_text(meta_file.read_text().replace('"linear"', '"other_task"'))
-    other = Trainer(tiny_config(other_data, tmp_path / "other", "schedule.mode=fixed"))
+    other = Trainer(tiny_config(other_data, tmp_path / "other", "truncation.mode=fixed"))
     with pytest.raises(ConfigError, match="task"):
         other.resume_if_possible()
     # Resuming with a changed config is refused, naming what changed.
-    Trainer(tiny_config(dataset_path, tmp_path / "c", "schedule.mode=fixed")).save_checkpoint(
+    Trainer(tiny_config(dataset_path, tmp_path / "c", "truncation.mode=fixed")).save_checkpoint(
         tmp_path / "c" / "checkpoint.pt"
     )
     with pytest.raises(ConfigError, match=r"optim.lr"):
-        Trainer(tiny_config(dataset_path, tmp_path / "c", "schedule.mode=fixed", "optim.lr=0.5")).resume_if_possible()
+        Trainer(tiny_config(dataset_path, tmp_path / "c", "truncation.mode=fixed", "optim.lr=0.5")).resume_if_possible()
 
 
 def test_calibrate_averages_runs_and_feeds_adaptive_training(dataset_path: Path, tmp_path: Path) -> None:
     train_yaml = tmp_path / "train.yaml"
-    train_yaml.write_text("schedule:\n  mode: adaptive\n")
+    train_yaml.write_text("truncation:\n  mode: adaptive\n")
     config = CalibrateConfig(
         train_config=str(train_yaml),
         train_overrides=[f"data.path={dataset_path}", *TINY],
@@ -238,8 +240,8 @@ def test_calibrate_averages_runs_and_feeds_adaptive_training(dataset_path: Path,
     adaptive = tiny_config(
         dataset_path,
         tmp_path / "adaptive",
-        "schedule.mode=adaptive",
-        f"schedule.threshold_file={tmp_path / 'thresholds.yaml'}",
+        "truncation.mode=adaptive",
+        f"truncation.threshold_file={tmp_path / 'thresholds.yaml'}",
     )
     trainer = Trainer(adaptive)
     assert trainer.schedule.config.threshold == pytest.approx(entry["thresholds"]["anchor@2"])

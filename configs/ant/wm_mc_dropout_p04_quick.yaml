@@ -1,3 +1,0 @@
-# Ant world model, MC Dropout p=0.4, adaptive anchor@2, sized for 2 CPU cores.
-base: [wm_mc_dropout_p04.yaml, wm_quick.yaml]
-run_dir: runs/wm/ant_mc_dropout_p04_quick

@@ -1,3 +1,0 @@
-# ANYmal-D world model, MC Dropout p=0.8, adaptive anchor@2, sized for 2 CPU cores.
-base: [wm_mc_dropout_p08.yaml, wm_quick.yaml]
-run_dir: runs/wm/anymal_mc_dropout_p08_quick

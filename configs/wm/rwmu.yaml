@@ -1,0 +1,3 @@
+# RWM-U baseline: 32 steps from iteration 0, no warm-up, no bootstrap.
+truncation:
+  mode: rwmu

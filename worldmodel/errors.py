@@ -1,0 +1,24 @@
+"""Errors of a training run that the CLI turns into one line, and the finiteness check behind them."""
+
+from __future__ import annotations
+
+import torch
+
+
+class NonFiniteTrainingError(RuntimeError):
+    """A loss or the parameters of a model in training became NaN or infinite; the run stopped before writing."""
+
+
+def nonfinite_parameters(module: torch.nn.Module) -> list[str]:
+    """Names of the parameters of ``module`` that hold a NaN or an infinity (one host synchronisation)."""
+    named = list(module.named_parameters())
+    if not named:
+        return []
+    finite = torch.stack([torch.isfinite(param).all() for _, param in named]).tolist()
+    return [name for (name, _), ok in zip(named, finite, strict=True) if not ok]
+
+
+def name_some(names: list[str], limit: int = 3) -> str:
+    """``a, b, c and 4 more``: a short list for a one-line message."""
+    shown = ", ".join(names[:limit])
+    return shown if len(names) <= limit else f"{shown} and {len(names) - limit} more"
