@@ -88,6 +88,10 @@ def markdown_table(summary: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 
+ENGAGED_FRACTION = 0.99
+"""Truncation counts as engaged when the main phase's mean executed rollout length is below this fraction of h_max."""
+
+
 def _change(value: float, reference: float, less: str, more: str) -> str:
     """``"62% fewer"`` / ``"15% more"`` of ``value`` against ``reference``."""
     change = 100.0 * (value / reference - 1.0)
@@ -99,14 +103,20 @@ def _variant_verdict(row: dict[str, Any], reference: dict[str, Any]) -> str:
     parts = []
     length, h_max = row["main_rollout_length"], row["h_max"]
     if row["mode"] == "adaptive" and np.isfinite(length):
-        if length < h_max:
+        # Engaged means it saved compute, not that one rollout somewhere stopped a step early: at least 1% of the
+        # main phase's rollout steps (Ant quick: 2 of 1,625 steps, mean length 31.98, counts as not engaged).
+        if length < ENGAGED_FRACTION * h_max:
             parts.append(
                 f"{name}: truncation engaged (mean executed rollout length {length:.1f} of h_max {h_max} steps "
                 f"in the main phase; {row['rollout_steps']:,.0f} cumulative rollout steps against {ref}'s "
                 f"{reference['rollout_steps']:,.0f}, {row['delta_steps_pct']:+.0f}%)."
             )
         else:
-            parts.append(f"{name}: truncation did not engage (the main phase ran all {h_max} steps).")
+            parts.append(
+                f"{name}: truncation did not engage (mean executed rollout length {length:.2f} of h_max {h_max} "
+                f"steps in the main phase; {row['rollout_steps']:,.0f} cumulative rollout steps against {ref}'s "
+                f"{reference['rollout_steps']:,.0f})."
+            )
     else:
         parts.append(
             f"{name} ({row['mode']}): {row['rollout_steps']:,.0f} cumulative rollout steps against "
@@ -136,10 +146,10 @@ def _accuracy(row: dict[str, Any], reference: dict[str, Any], key: str, steps: i
     (mean, std), (ref_mean, ref_std) = row[key], reference[key]
     if mean == ref_mean:
         judgement = "the same"
+    elif row["seeds"] > 1 and abs(mean - ref_mean) <= max(std, ref_std):
+        judgement = "equal within one std over seeds"
     else:
         judgement = "better (lower)" if mean < ref_mean else "worse (higher)"
-        if row["seeds"] > 1 and abs(mean - ref_mean) <= max(std, ref_std):
-            judgement += ", within one std over seeds"
     return (
         f"Final {steps}-step RMSE {mean:.3f} ± {std:.3f} against {ref_mean:.3f} ± {ref_std:.3f} "
         f"({100.0 * (mean / ref_mean - 1.0):+.1f}%, {judgement})."

@@ -82,12 +82,16 @@ def test_table_and_verdict_on_hand_made_cells() -> None:
     text = verdict(summary)
     assert "truncation engaged (mean executed rollout length 11.0 of h_max 32" in text
     assert "in 1/2 seeds, with 67% fewer rollout steps (300 against 900)" in text  # 300 / 900 - 1
-    assert "Final 32-step RMSE 0.320 ± 0.030 against 0.310 ± 0.010 (+3.2%, worse (higher), within one std" in text
+    assert "Final 32-step RMSE 0.320 ± 0.030 against 0.310 ± 0.010 (+3.2%, equal within one std" in text
 
     stuck = [_cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32), _cell("adaptive", 0, "adaptive", 0.4, 1000, nan, 32)]
     text = verdict(summarize(stuck))
     assert "truncation did not engage" in text and "did not reach fixed32's final validation RMSE" in text
     assert "+33.3%, worse (higher))" in text  # one seed: no std to be within
+
+    # Two of 1,000 steps saved (Ant quick: 31.98 of 32) is no engagement: the 1% rule of ENGAGED_FRACTION.
+    barely = [_cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32), _cell("adaptive", 0, "adaptive", 0.3, 998, 998, 31.98)]
+    assert "truncation did not engage (mean executed rollout length 31.98" in verdict(summarize(barely))
 
 
 @pytest.fixture(scope="module")
