@@ -90,7 +90,10 @@ def test_table_and_verdict_on_hand_made_cells() -> None:
     assert "+33.3%, worse (higher))" in text  # one seed: no std to be within
 
     # Two of 1,000 steps saved (Ant quick: 31.98 of 32) is no engagement: the 1% rule of ENGAGED_FRACTION.
-    barely = [_cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32), _cell("adaptive", 0, "adaptive", 0.3, 998, 998, 31.98)]
+    barely = [
+        _cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32),
+        _cell("adaptive", 0, "adaptive", 0.3, 998, 998, 31.98),
+    ]
     assert "truncation did not engage (mean executed rollout length 31.98" in verdict(summarize(barely))
 
 
