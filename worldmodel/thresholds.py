@@ -32,6 +32,8 @@ SOURCE_KEYS = ("task", "state_dim", "state_layout", "dataset", "dataset_rows", "
 _ID_SAMPLE_ROWS = 256
 """State rows hashed at each end of a dataset: a constant-cost look at the values beside the meta."""
 _SHOWN_DIFFERENCES = 4
+_ID_META_KEYS = ("task", "state_dim", "action_dim", "layout", "contact_dim", "has_termination")
+"""The meta fields a dataset id hashes: what the arrays mean, not how or when they were written."""
 
 
 class ThresholdSourceWarning(UserWarning):
@@ -60,12 +62,13 @@ def estimator_key(model: ModelConfig) -> str:
 def dataset_id(dataset: TrajectoryDataset) -> str:
     """Content id of a dataset: 16 hex digits of a sha256 of its meta, segment lengths and end rows.
 
-    The meta's provenance (config, versions, creation time) is left out, so that the same data collected
-    again with the same seed keeps its id; the lengths change with every appended segment, and the first and
-    last :data:`_ID_SAMPLE_ROWS` state rows tell apart two collections that agree in both. Constant cost: the
-    columns are not read beyond those rows. A copied or moved dataset keeps its id.
+    Of the meta only what describes the content counts (:data:`_ID_META_KEYS`; not the provenance, creation
+    time or format version), so that the same data collected again with the same seed keeps its id; the lengths
+    change with every appended segment, and the first and last :data:`_ID_SAMPLE_ROWS` state rows tell apart two
+    collections that agree in both. Constant cost: the columns are not read beyond those rows. A copied or moved
+    dataset keeps its id.
     """
-    meta = {key: value for key, value in dataset.meta.to_dict().items() if key != "provenance"}
+    meta = {key: value for key, value in dataset.meta.to_dict().items() if key in _ID_META_KEYS}
     digest = hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode())
     digest.update(np.ascontiguousarray(dataset.segment_lengths, dtype="<i8").tobytes())
     for rows in (dataset.states[:_ID_SAMPLE_ROWS], dataset.states[-_ID_SAMPLE_ROWS:]):

@@ -1,42 +1,51 @@
 # Frozen uncertainty thresholds for adaptive rollout truncation, written by `mopo calibrate`.
 # thresholds[anchor@k]: median over the full-horizon warm-up iterations of the batch-mean epistemic
 # uncertainty at forecast step k, averaged over the runs listed.
+# source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
+# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
 ensemble:
   thresholds:
-    anchor@2: 0.03145112399943173
-    anchor@4: 0.03417709745311489
-    anchor@6: 0.03233657870441675
-    anchor@8: 0.031257291324436665
+    anchor@2: 0.038864263954261936
+    anchor@4: 0.04024373479963591
+    anchor@6: 0.03731919037333379
+    anchor@8: 0.03563117414402465
+  source:
+    task: ant
+    state_dim: 105
+    state_layout:
+      torso_height: [0, 1]
+      torso_orientation: [1, 5]
+      joint_pos: [5, 13]
+      torso_lin_vel: [13, 16]
+      torso_ang_vel: [16, 19]
+      joint_vel: [19, 27]
+      contact_forces: [27, 105]
+    dataset: runs/collect/ant_quick/dataset
+    dataset_rows: 102799
+    dataset_id: 74a37f7c0797d49a
   per_run:
-  - anchor@2: 0.029473095200955868
-    anchor@4: 0.03255737433210015
-    anchor@6: 0.03130363847594708
-    anchor@8: 0.03045989281963557
-  - anchor@2: 0.029220758704468608
-    anchor@4: 0.032354591065086424
-    anchor@6: 0.03052687318995595
-    anchor@8: 0.02947879966814071
-  - anchor@2: 0.03565951809287071
-    anchor@4: 0.037619326962158084
-    anchor@6: 0.035179224447347224
-    anchor@8: 0.033833181485533714
+  - anchor@2: 0.0334640498040244
+    anchor@4: 0.03441010823007673
+    anchor@6: 0.03228897356893867
+    anchor@8: 0.031048908946104348
+  - anchor@2: 0.046342540299519897
+    anchor@4: 0.04728441499173641
+    anchor@6: 0.042936438927426934
+    anchor@8: 0.04065520875155926
+  - anchor@2: 0.03678620175924152
+    anchor@4: 0.03903668117709458
+    anchor@6: 0.03673215862363577
+    anchor@8: 0.035189404734410346
   runs:
   - runs/calibrate/ant_quick/seed_0
   - runs/calibrate/ant_quick/seed_1
   - runs/calibrate/ant_quick/seed_2
-  dataset: runs/collect/ant_quick/dataset
-  warmup:
-  - 25
-  - 5
+  warmup: [25, 5]
   calibrate_config:
     train_config: configs/ant/wm_fixed32_quick.yaml
     train_overrides: []
     seeds: 3
-    anchors:
-    - 2
-    - 4
-    - 6
-    - 8
+    anchors: [2, 4, 6, 8]
     output: configs/ant/thresholds_quick.yaml
     run_dir: runs/calibrate/ant_quick
   versions:
@@ -45,6 +54,8 @@ ensemble:
     torch: 2.13.0+cpu
     rsl-rl-lib: 5.5.1
     gymnasium: 1.4.0
-    mujoco: 4.0.1
+    mujoco: 4.1.0
     numpy: 2.4.6
-    tensordict: 0.15.3
+    tensordict: 0.15.7
+  calibrated: 2026-12-16, mopo calibrate --config configs/ant/calibrate_quick.yaml
+    (3 seeds) on this dataset

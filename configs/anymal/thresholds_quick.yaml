@@ -1,42 +1,50 @@
 # Frozen uncertainty thresholds for adaptive rollout truncation, written by `mopo calibrate`.
 # thresholds[anchor@k]: median over the full-horizon warm-up iterations of the batch-mean epistemic
 # uncertainty at forecast step k, averaged over the runs listed.
+# source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
+# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
 ensemble:
   thresholds:
-    anchor@2: 0.02079822460655123
-    anchor@4: 0.03305399565336605
-    anchor@6: 0.040582097290704645
-    anchor@8: 0.046406464418396354
+    anchor@2: 0.021173029749964673
+    anchor@4: 0.03374255704693496
+    anchor@6: 0.04188660873721043
+    anchor@8: 0.04782301412584881
+  source:
+    task: anymal
+    state_dim: 45
+    state_layout:
+      base_lin_vel: [0, 3]
+      base_ang_vel: [3, 6]
+      projected_gravity: [6, 9]
+      joint_pos: [9, 21]
+      joint_vel: [21, 33]
+      joint_torque: [33, 45]
+    dataset: runs/collect/anymal_quick/dataset
+    dataset_rows: 101993
+    dataset_id: c809c93b8636ca29
   per_run:
-  - anchor@2: 0.021101093385368586
-    anchor@4: 0.033566218451596797
-    anchor@6: 0.04144328460097313
-    anchor@8: 0.047578210942447186
-  - anchor@2: 0.020070778904482722
-    anchor@4: 0.031637422856874764
-    anchor@6: 0.03907024092040956
-    anchor@8: 0.044925099704414606
-  - anchor@2: 0.021222801529802382
-    anchor@4: 0.03395834565162659
-    anchor@6: 0.041232766350731254
-    anchor@8: 0.04671608260832727
+  - anchor@2: 0.020661776536144316
+    anchor@4: 0.033544650534167886
+    anchor@6: 0.04236008343286812
+    anchor@8: 0.04884310788474977
+  - anchor@2: 0.02146317472215742
+    anchor@4: 0.0347453661961481
+    anchor@6: 0.04293784941546619
+    anchor@8: 0.04883254482410848
+  - anchor@2: 0.021394137991592288
+    anchor@4: 0.032937654410488904
+    anchor@6: 0.040361893363296986
+    anchor@8: 0.04579338966868818
   runs:
   - runs/calibrate/anymal_quick/seed_0
   - runs/calibrate/anymal_quick/seed_1
   - runs/calibrate/anymal_quick/seed_2
-  dataset: runs/collect/anymal_quick/dataset
-  warmup:
-  - 25
-  - 5
+  warmup: [25, 5]
   calibrate_config:
     train_config: configs/anymal/wm_fixed32_quick.yaml
     train_overrides: []
     seeds: 3
-    anchors:
-    - 2
-    - 4
-    - 6
-    - 8
+    anchors: [2, 4, 6, 8]
     output: configs/anymal/thresholds_quick.yaml
     run_dir: runs/calibrate/anymal_quick
   versions:
@@ -45,6 +53,8 @@ ensemble:
     torch: 2.13.0+cpu
     rsl-rl-lib: 5.5.1
     gymnasium: 1.4.0
-    mujoco: 4.0.1
+    mujoco: 4.1.0
     numpy: 2.4.6
-    tensordict: 0.15.3
+    tensordict: 0.15.7
+  calibrated: 2026-12-16, mopo calibrate --config configs/anymal/calibrate_quick.yaml
+    (3 seeds) on this dataset

@@ -119,16 +119,28 @@ def test_other_layout_is_refused_naming_the_difference(data: Path, thresholds: P
         adaptive_trainer(other, thresholds, tmp_path / "run")
 
 
-def test_committed_files_without_source_still_work_with_one_warning(data: Path) -> None:
+def test_committed_files_know_their_task(data: Path) -> None:
+    # The shipped quick thresholds record the task they were calibrated on, so the linear test task is refused.
     for task in ("ant", "anymal"):
         path = CONFIGS / task / "thresholds_quick.yaml"
-        recorded = yaml.safe_load(path.read_text())["ensemble"]["thresholds"]["anchor@2"]
-        with warnings.catch_warnings(record=True) as record:
-            warnings.simplefilter("always")
-            threshold = lookup_threshold(path, "ensemble", 2, data)
-        messages = source_warnings(record)
-        assert threshold == recorded
-        assert len(messages) == 1 and "recalibrate" in messages[0] and f"runs/collect/{task}_quick" in messages[0]
+        assert yaml.safe_load(path.read_text())["ensemble"]["source"]["task"] == task
+        with pytest.raises(ConfigError, match=f"calibrated on task '{task}'"):
+            lookup_threshold(path, "ensemble", 2, data)
+
+
+def test_entries_without_source_still_work_with_one_warning(data: Path, tmp_path: Path) -> None:
+    # Files written before sources were recorded: the threshold is used, with one warning to recalibrate.
+    table = yaml.safe_load((CONFIGS / "ant" / "thresholds_quick.yaml").read_text())
+    entry = table["ensemble"]
+    entry["dataset"] = entry.pop("source")["dataset"]
+    old = tmp_path / "thresholds.yaml"
+    old.write_text(yaml.safe_dump(table))
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        threshold = lookup_threshold(old, "ensemble", 2, data)
+    messages = source_warnings(record)
+    assert threshold == entry["thresholds"]["anchor@2"]
+    assert len(messages) == 1 and "recalibrate" in messages[0] and "runs/collect/ant_quick" in messages[0]
 
 
 def test_malformed_source_is_refused(data: Path, thresholds: Path, tmp_path: Path) -> None:
