@@ -2,7 +2,7 @@
 # One dependency set of CI: a fresh virtual environment .ci-venv/NAME, an install and the test suite.
 #   .ci/suite.sh NAME               the README's test command (install, ruff, suite), exactly as README.md has it,
 #                                   then a check that requirements/lock.txt pinned everything it installed
-#   .ci/suite.sh NAME PIP_ARGS...   torch==2.13.0, then `pip install PIP_ARGS... -e ".[test,minari]"`, then the suite;
+#   .ci/suite.sh NAME PIP_ARGS...   torch==2.13.0, then `pip install PIP_ARGS... -e ".[test,minari,ray]"`, then the suite;
 #                                   torch==2.13.0 is passed again so that no upgrade can move it
 # PYTEST_ARGS (environment, optional) narrows the suite, e.g. to some test files.
 # Appends "NAME|ok-or-FAILED|seconds|versions" to .ci-venv/results.txt; exits with the set's exit code.
@@ -36,7 +36,7 @@ if [ "$#" -eq 0 ]; then
   fi
 else
   # No ruff here: the lint ran in the README command, and a newer ruff's new rules are no dependency problem.
-  pip install -q torch==2.13.0 && pip install -q "$@" torch==2.13.0 -e ".[test,minari]" && python -m pytest -q ${PYTEST_ARGS:-}
+  pip install -q torch==2.13.0 && pip install -q "$@" torch==2.13.0 -e ".[test,minari,ray]" && python -m pytest -q ${PYTEST_ARGS:-}
   code=$?
 fi
 if [ "$code" -eq 5 ]; then

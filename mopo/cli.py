@@ -32,6 +32,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from mopo.cells import CellsFailedError
 from worldmodel.config import ConfigError, load_config
 from worldmodel.errors import NonFiniteTrainingError
 
@@ -329,7 +330,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return COMMANDS[args.command][1](args)
-    except (ConfigError, ValueError, FileNotFoundError, FileExistsError, NonFiniteTrainingError) as error:
+    except (
+        ConfigError,
+        ValueError,
+        FileNotFoundError,
+        FileExistsError,
+        NonFiniteTrainingError,
+        CellsFailedError,
+    ) as error:
         print(f"mopo {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

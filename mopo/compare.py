@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mopo.cells import CellJob, CellsConfig, run_cells
 from mopo.compare_summary import markdown_table, summarize, verdict
 from mopo.variants import VariantSpec, as_variant
 from worldmodel.checkpoint import load_checkpoint, load_world_model
@@ -43,8 +44,9 @@ cell trains."""
 
 
 @dataclass
-class CompareConfig:
-    """``mopo compare --config configs/ant/compare_quick.yaml [key=value ...]``."""
+class CompareConfig(CellsConfig):
+    """``mopo compare --config configs/ant/compare_quick.yaml [key=value ...]``; where the cells run is
+    :class:`~mopo.cells.CellsConfig`'s part."""
 
     variants: list[VariantSpec] = field(default_factory=list)
     """The world-model variants (:data:`VariantSpec`); the first is the reference (fixed-32) every other one is
@@ -64,6 +66,7 @@ class CompareConfig:
     default."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.variants:
             raise ConfigError("compare.variants is empty; list train-wm configs, the fixed-32 reference first")
         names = [as_variant(spec).name for spec in self.variants]
@@ -116,7 +119,9 @@ def run_compare(config: CompareConfig, progress: ProgressCallback | None = None)
     """Trains (or reads back) every cell and writes the outputs into ``config.out``; returns their summary."""
     if config.torch_threads > 0:
         torch.set_num_threads(config.torch_threads)
-    return compare_cells(plan_cells(config), config.out, config.max_eval_windows, config.long_horizon, progress)
+    return compare_cells(
+        plan_cells(config), config.out, config.max_eval_windows, config.long_horizon, progress, engine=config
+    )
 
 
 def compare_cells(
@@ -125,9 +130,11 @@ def compare_cells(
     max_eval_windows: int = 1024,
     long_horizon: int = 160,
     progress: ProgressCallback | None = None,
+    engine: CellsConfig | None = None,
 ) -> dict[str, Any]:
     """Runs the given cells (the first variant is the reference; every variant needs each seed of the reference)
-    and writes compare.md, compare.csv, compare.json and the figures into ``out``.
+    on ``engine``'s backend (None: local) and writes compare.md, compare.csv, compare.json and the figures into
+    ``out``.
 
     Returns:
         ``{"cells": [...], "summary": [...], "table": str, "verdict": str, "files": {name: path}}``.
@@ -143,10 +150,10 @@ def compare_cells(
         if not seeds[reference] <= found:
             raise ConfigError(f"compare: variant {variant} lacks seeds {sorted(seeds[reference] - found)}")
     settings = {"max_windows": max_eval_windows, "long_horizon": long_horizon}
-    records = []
-    for index, cell in enumerate(cells):
-        info = {"cell": index, "cells": len(cells), "variant": cell.variant, "seed": cell.seed}
-        records.append(run_cell(cell, settings, None if progress is None else _tagged(progress, info)))
+    jobs = [
+        CellJob(str(cell.run_dir), {"variant": cell.variant, "seed": cell.seed}, (cell, settings)) for cell in cells
+    ]
+    records = run_cells(jobs, run_cell, engine or CellsConfig(), progress)
     rows = {record["run_dir"]: load_rows(record["run_dir"], record["iteration"]) for record in records}
     targets = {r["seed"]: r["final_val_rmse"] for r in records if r["variant"] == reference}
     for record in records:
@@ -168,10 +175,6 @@ def compare_cells(
         "verdict": text,
         "files": {name: str(path) for name, path in files.items()},
     }
-
-
-def _tagged(progress: ProgressCallback, info: dict[str, Any]) -> ProgressCallback:
-    return lambda update: progress({**info, **update})
 
 
 def run_cell(cell: Cell, settings: dict[str, int], progress: ProgressCallback | None = None) -> dict[str, Any]:

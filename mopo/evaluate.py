@@ -60,6 +60,7 @@ from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, ConfigFiles, from_dict, load_config, merge, replace, to_dict
 from worldmodel.data import Batch, Normalizer
+from worldmodel.dataset import TrajectoryDataset
 from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.metrics import read_jsonl
 from worldmodel.uncertainty import UNITS
@@ -279,7 +280,8 @@ class SimEvaluator:
             "dataset": str(data.dataset.path),
             "imagination": described,
         }
-        behaviour = behaviour_summary(Path(data.dataset.path).parent / "behaviour.jsonl", config.horizon, task)
+        behaviour = behaviour_summary(Path(data.dataset.path).parent / "behaviour.jsonl", config.horizon, task) or {}
+        behaviour["at_starts"] = behaviour_at_starts(data.dataset, starts, imagination.history, config.horizon)
         return cls(config, task, normalizer, histories, backend, simulator, penalty, setup, behaviour)
 
     @torch.no_grad()
@@ -431,6 +433,47 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def behaviour_at_starts(dataset: TrajectoryDataset, starts: np.ndarray, history: int, horizon: int) -> dict[str, Any]:
+    """The behaviour policy's own continuation from the evaluation's starts, read from the recorded rewards.
+
+    A rollout from start row r begins at row ``r + history - 1`` (the last history row); the behaviour policy's
+    return from there is the sum of the dataset's rewards over the next ``horizon`` recorded steps. It is
+    complete where the segment holds ``horizon`` steps after the start or ends in a termination within them (a
+    segment cut at its cap or at a time-out would understate it, so those starts are left out of the return).
+
+    Args:
+        dataset: The dataset of the starts (format 2: ``rewards`` stored).
+        starts: (K,) global start rows of the histories.
+        history: Rows per history.
+        horizon: Steps per rollout.
+
+    Returns:
+        ``return_at_starts`` (mean over the complete starts, None when none is), ``complete_starts``, ``starts``,
+        ``reward_per_step_at_starts`` (over every recorded step within the horizon) and ``horizon``; or
+        ``{"missing": ...}`` for a dataset without rewards.
+    """
+    if dataset.rewards is None:
+        return {"missing": f"{dataset.path} stores no rewards (dataset format 1); recollect to compare from the starts"}
+    first = np.asarray(starts, dtype=np.int64) + history - 1
+    segment = np.searchsorted(dataset.segment_starts, first, side="right") - 1
+    last = dataset.segment_starts[segment].astype(np.int64) + dataset.segment_lengths[segment] - 1
+    steps = np.minimum(last - first, horizon)  # (K,) recorded transitions after each start
+    offsets = np.arange(horizon)
+    mask = offsets[None, :] < steps[:, None]
+    rows = np.minimum(first[:, None] + offsets[None, :], len(dataset.rewards) - 1)
+    rewards = np.where(mask, np.asarray(dataset.rewards[rows.reshape(-1)]).reshape(rows.shape), 0.0)
+    terminated = np.zeros_like(mask[:, 0]) if dataset.terminated is None else np.asarray(dataset.terminated[last]) > 0
+    complete = (steps >= horizon) | (terminated & (last - first <= horizon))
+    returns = rewards.sum(axis=1)
+    return {
+        "return_at_starts": float(returns[complete].mean()) if complete.any() else None,
+        "complete_starts": int(complete.sum()),
+        "starts": int(first.size),
+        "reward_per_step_at_starts": float(rewards.sum() / max(int(steps.sum()), 1)),
+        "horizon": horizon,
+    }
 
 
 def behaviour_summary(path: Path, horizon: int, task: Task) -> dict[str, Any] | None:

@@ -4,13 +4,15 @@ the pipeline report (:func:`comparison_section`).
 Inputs are the sweep's cell records (one per (λ, seed), see :func:`mopo.sweep.run_cell`) and each cell's
 ``metrics.jsonl``; outputs, all written atomically into the sweep folder:
 
-- ``sweep.csv``: one row per cell;
-- ``sweep.md``: mean ± std over seeds per λ;
+- ``sweep.csv``: one row per cell (with the derived columns of :func:`mopo.sweep_summary.cell_row`);
+- ``sweep.md``: mean ± std over seeds per (λ, κ), then the decision: where imagination and simulation separate,
+  the λ an offline rule picks beside the simulator's pick, and the verdict (:mod:`mopo.sweep_summary`);
+- ``sweep_summary.json``: the same numbers, picks and verdict as data;
 - ``returns_over_lambda.png``: imagined vs simulated return over λ (mean ± std over seeds);
 - ``gap_over_lambda.png``: imagined − simulated return over λ;
 - ``uncertainty_over_lambda.png``: mean epistemic uncertainty u along the imagined rollouts over λ;
 - ``curves_over_iterations.png``: imagined and simulated return (same starts, same horizon) over PPO
-  iterations, one colour per λ — the two curves of the paper's figure from each run.
+  iterations, one colour per (λ, κ), mean over seeds with a ± std band — the two curves of the paper's figure.
 """
 
 from __future__ import annotations
@@ -23,8 +25,17 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from worldmodel.io import atomic_write, atomic_write_text
-from worldmodel.metrics import read_jsonl
+from mopo.sweep_summary import (
+    cell_row,
+    iteration_curves,
+    markdown_table,
+    pick_offline,
+    pick_simulated,
+    separation_iteration,
+    summarize,
+    verdict,
+)
+from worldmodel.io import atomic_write, atomic_write_json, atomic_write_text
 
 COLUMNS = (
     "penalty_lambda",
@@ -35,42 +46,53 @@ COLUMNS = (
     "gap",
     "gap_penalized",
     "uncertainty_mean",
+    "u_ratio",
     "imagined_episode_length",
     "simulated_episode_length",
     "state_rmse_mean",
+    "behaviour_return",
+    "improvement",
+    "offline_return",
+    "selected_iteration",
+    "hindsight_iteration",
+    "regret",
+    "truncate_kappa",
     "uncertainty",
     "iterations",
     "run_dir",
-)
-SUMMARY = (
-    ("imagined_return", "imagined return"),
-    ("imagined_penalized_return", "imagined return − λ·u"),
-    ("simulated_return", "simulated return"),
-    ("gap", "gap (imagined − sim)"),
-    ("uncertainty_mean", "mean u"),
-    ("imagined_episode_length", "imagined length"),
-    ("simulated_episode_length", "sim length"),
 )
 
 
 def _by_lambda(cells: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     lambdas = np.array(sorted({cell["penalty_lambda"] for cell in cells}))
-    groups = [[cell[key] for cell in cells if cell["penalty_lambda"] == value] for value in lambdas]
+    groups = [[cell_row(cell)[key] for cell in cells if cell["penalty_lambda"] == value] for value in lambdas]
     values = [np.asarray([v if v is not None else np.nan for v in group], dtype=float) for group in groups]
     return lambdas, np.array([np.nanmean(v) for v in values]), np.array([np.nanstd(v) for v in values])
 
 
-def sweep_table(cells: list[dict[str, Any]]) -> str:
-    """Markdown table: one row per λ, mean ± std over seeds of each summary column."""
-    lambdas = sorted({cell["penalty_lambda"] for cell in cells})
-    seeds = {value: sum(cell["penalty_lambda"] == value for cell in cells) for value in lambdas}
-    header = "| λ | seeds | " + " | ".join(title for _, title in SUMMARY) + " |"
-    lines = [header, "|" + "---|" * (len(SUMMARY) + 2)]
-    stats = {key: _by_lambda(cells, key) for key, _ in SUMMARY}
-    for index, value in enumerate(lambdas):
-        row = [f"{stats[key][1][index]:.4g} ± {stats[key][2][index]:.2g}" for key, _ in SUMMARY]
-        lines.append(f"| {value:g} | {seeds[value]} | " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
+def sweep_decision(cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """The summary rows, separation iterations, both λ picks and the verdict (:mod:`mopo.sweep_summary`)."""
+    summary = summarize(cells)
+    curves = iteration_curves(cells)
+    separation = {
+        key: separation_iteration(c["steps"], c["imagined"].mean(axis=0), c["simulated"].mean(axis=0))
+        for key, c in curves.items()
+    }
+    offline, simulated = pick_offline(summary), pick_simulated(summary)
+    return {
+        "summary": summary,
+        "separation": separation,
+        "offline_pick": None if offline is None else (offline["penalty_lambda"], offline["truncate_kappa"]),
+        "simulator_pick": None if simulated is None else (simulated["penalty_lambda"], simulated["truncate_kappa"]),
+        "verdict": verdict(summary),
+    }
+
+
+def sweep_table(cells: list[dict[str, Any]], decision: dict[str, Any] | None = None) -> str:
+    """Markdown: the per-(λ, κ) table with its notes, then the verdict paragraph."""
+    decision = decision or sweep_decision(cells)
+    table = markdown_table(decision["summary"], decision["separation"])
+    return f"{table}\n**Verdict.** {decision['verdict']}\n"
 
 
 def sweep_csv(cells: list[dict[str, Any]]) -> str:
@@ -78,8 +100,8 @@ def sweep_csv(cells: list[dict[str, Any]]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=COLUMNS, extrasaction="ignore")
     writer.writeheader()
-    for cell in sorted(cells, key=lambda c: (c["penalty_lambda"], c["seed"])):
-        writer.writerow(cell)
+    for cell in sorted(cells, key=lambda c: (c.get("truncate_kappa") or 0.0, c["penalty_lambda"], c["seed"])):
+        writer.writerow(cell_row(cell))
     return buffer.getvalue()
 
 
@@ -102,27 +124,17 @@ def _over_lambda(cells: list[dict[str, Any]], series: list[tuple[str, str]], yla
 
 
 def plot_curves(cells: list[dict[str, Any]], path: Path) -> Path:
-    """Imagined and simulated return over PPO iterations per λ (mean over seeds), from the periodic evaluations."""
+    """Imagined and simulated return over PPO iterations per (λ, κ), mean over seeds with a ± std band, from the
+    periodic simulator evaluations."""
     figure = Figure(figsize=(7, 4.5))
     axis = figure.subplots()
-    for index, value in enumerate(sorted({cell["penalty_lambda"] for cell in cells})):
+    for index, ((value, kappa), curve) in enumerate(iteration_curves(cells).items()):
         colour = f"C{index % 10}"
-        curves: dict[str, list[np.ndarray]] = {"sim/imagined_return": [], "sim/return": []}
-        steps = None
-        for cell in (c for c in cells if c["penalty_lambda"] == value):
-            metrics = Path(cell["run_dir"]) / "metrics.jsonl"
-            rows = [row for row in read_jsonl(metrics) if row.get("sim/return") is not None] if metrics.exists() else []
-            if not rows:
-                continue
-            steps = np.array([row["step"] for row in rows])
-            for key in curves:
-                curves[key].append(np.array([row[key] for row in rows], dtype=float))
-        if steps is None:
-            continue
-        length = min(len(c) for c in curves["sim/return"])
-        for key, style, label in (("sim/imagined_return", "--", "imagined"), ("sim/return", "-", "simulated")):
-            mean = np.mean([c[:length] for c in curves[key]], axis=0)
-            axis.plot(steps[:length], mean, style, color=colour, marker=".", label=f"λ={value:g} {label}")
+        name = f"λ={value:g}" + (f", κ={kappa:g}" if kappa is not None else "")
+        for key, style in (("imagined", "--"), ("simulated", "-")):
+            mean, std = curve[key].mean(axis=0), curve[key].std(axis=0)
+            axis.plot(curve["steps"], mean, style, color=colour, marker=".", label=f"{name} {key}")
+            axis.fill_between(curve["steps"], mean - std, mean + std, color=colour, alpha=0.15, linewidth=0)
     axis.set(xlabel="PPO iteration", ylabel="return over the evaluation horizon")
     axis.grid(alpha=0.3)
     axis.legend(fontsize=7, ncol=2)
@@ -130,11 +142,14 @@ def plot_curves(cells: list[dict[str, Any]], path: Path) -> Path:
 
 
 def write_sweep_report(folder: str | Path, cells: list[dict[str, Any]]) -> dict[str, str]:
-    """Writes the CSV, the Markdown table and the four plots; returns their paths by name."""
+    """Writes the CSV, the Markdown table with the decision, its JSON and the four plots; returns their paths."""
     folder = Path(folder)
+    decision = sweep_decision(cells)
+    as_data = {**decision, "separation": [[*key, it] for key, it in decision["separation"].items()]}
     written = {
         "csv": atomic_write_text(folder / "sweep.csv", sweep_csv(cells)),
-        "table": atomic_write_text(folder / "sweep.md", sweep_table(cells)),
+        "table": atomic_write_text(folder / "sweep.md", sweep_table(cells, decision)),
+        "summary": atomic_write_json(folder / "sweep_summary.json", as_data),
         "returns": _over_lambda(
             cells,
             [
@@ -148,8 +163,8 @@ def write_sweep_report(folder: str | Path, cells: list[dict[str, Any]]) -> dict[
         "gap": _over_lambda(cells, [("gap", "imagined − simulated")], "return gap", folder / "gap_over_lambda.png"),
         "uncertainty": _over_lambda(
             cells,
-            [("uncertainty_mean", "mean u (imagined)")],
-            "epistemic uncertainty",
+            [("u_ratio", "mean u/u_ref (imagined)")],
+            "epistemic uncertainty / u_ref",
             folder / "uncertainty_over_lambda.png",
         ),
         "curves": plot_curves(cells, folder / "curves_over_iterations.png"),

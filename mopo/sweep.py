@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from mopo.cells import CellJob, CellsConfig, run_cells
 from mopo.evaluate import EvaluateConfig, SimEvalConfig, evaluate_policy
 from mopo.report import write_sweep_report
 from mopo.train import MopoConfig, train_policy
@@ -26,8 +27,9 @@ from worldmodel.io import atomic_write_json, provenance
 
 
 @dataclass
-class SweepConfig:
-    """The grid of a λ sweep; the remaining keys of the same config file configure each cell's run."""
+class SweepConfig(CellsConfig):
+    """The grid of a λ sweep and where its cells run (:class:`~mopo.cells.CellsConfig`); the remaining keys of the
+    same config file configure each cell's run."""
 
     lambdas: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 2.0, 5.0])
     """Uncertainty penalties λ (reward r − λ·u)."""
@@ -39,6 +41,7 @@ class SweepConfig:
     """Held-out start states of each cell's final simulator evaluation."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.lambdas or any(not value >= 0 for value in self.lambdas):
             raise ConfigError(f"sweep: lambdas must be a non-empty list of numbers >= 0, got {self.lambdas}")
         if len({cell_name(value, 0) for value in self.lambdas}) != len(self.lambdas):
@@ -121,6 +124,8 @@ def run_cell(
         "simulated_episode_length": evaluation["simulated"]["episode_length_mean"],
         "state_rmse_mean": evaluation["state_rmse"]["mean"],
         "behaviour": evaluation.get("behaviour"),
+        "truncate_kappa": config.imagination.truncate_kappa,
+        "selection": summary.get("selection"),
     }
     atomic_write_json(done, record)
     return record
@@ -132,12 +137,15 @@ def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback |
         raise ConfigError("sweep: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
     folder = Path(sweep.sweep_dir)
     atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
-    cells = []
-    total = len(sweep.lambdas) * sweep.seeds
-    for penalty_lambda in sweep.lambdas:
-        for seed in range(sweep.seeds):
-            if progress is not None:
-                progress({"cell": len(cells), "cells": total, "lambda": penalty_lambda, "seed": seed})
-            cells.append(run_cell(base, sweep, penalty_lambda, seed, progress))
+    jobs = [
+        CellJob(
+            cell_name(penalty_lambda, seed),
+            {"lambda": penalty_lambda, "seed": seed},
+            (base, sweep, penalty_lambda, seed),
+        )
+        for penalty_lambda in sweep.lambdas
+        for seed in range(sweep.seeds)
+    ]
+    cells = run_cells(jobs, run_cell, sweep, progress)
     report = write_sweep_report(folder, cells)
     return {"sweep_dir": str(folder), "cells": cells, "report": report}

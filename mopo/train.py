@@ -9,6 +9,9 @@ The run is one ``learn`` of :class:`~mopo.runner.MopoRunner` (rsl-rl's ``OnPolic
 hooks; rsl-rl is not forked). Every ``sim_eval_interval`` iterations and after the last, the policy is evaluated in
 the MuJoCo simulator and in imagination from the same held-out starts (:class:`~mopo.evaluate.SimEvaluator`) and a
 checkpoint is written, so the imagined and the simulated return of the paper's MOPO figure come out of one run.
+At the same iterations the policy is saved as a candidate and scored offline, in imagination from training-split
+starts (:mod:`mopo.selection`); the exported policy is the candidate with the best offline score, chosen without
+the simulator, and ``selection.json`` sets that choice beside the best candidate in hindsight (by simulated return).
 Output folder ``run_dir``::
 
     run.json               config, provenance, λ, uncertainty kind, world model, imagined-env description
@@ -16,7 +19,10 @@ Output folder ``run_dir``::
                            row per simulator evaluation (sim/) at the same step; TensorBoard events beside it
     checkpoint.pt          the latest runner checkpoint (``MopoRunner.save``; infos: iterations done, λ, ...)
     sim_eval/iteration_NNNNNN.json   the full SimEvaluator report of each evaluation
-    exported/policy.pt     TorchScript deterministic policy (observations (B, O) -> actions (B, A)), metadata inside
+    candidates/iteration_NNNNNN.pt   the actor's weights at each evaluation point with its offline score
+    selection.json         the offline choice, the best candidate in hindsight and the regret (mopo.selection)
+    exported/policy.pt     TorchScript deterministic policy of the selected candidate (observations (B, O) ->
+                           actions (B, A)), metadata inside
     exported/policy.onnx   the same with a dynamic batch dimension (rsl-rl's own ONNX export fixes batch 1)
     exported/policy.json   the export's metadata (λ, uncertainty kind, world model, iterations)
     rsl_rl/                rsl-rl's TensorBoard events, its model_<it>.pt files and its console log
@@ -40,18 +46,20 @@ from typing import Any, ClassVar
 
 import onnx
 import torch
+from rsl_rl.models import MLPModel
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
 from envs.task import Task, make_task
 from envs.vec_env import VecEnvWrapper
-from mopo.dynamics import load_imagination_data
+from mopo.dynamics import ImaginationData, load_imagination_data
 from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator
 from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
 from mopo.rsl_compat import onnx_module
 from mopo.runner import MOPO_PPO, MopoRunner, RunnerHooks
-from worldmodel.checkpoint import load_world_model
+from mopo.selection import CandidateScorer, drop_candidates_after, save_candidate, select
+from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, changed_keys, replace, to_dict, upgrade
 from worldmodel.io import (
     atomic_write,
@@ -97,7 +105,10 @@ class MopoConfig:
     sim_eval_starts: int = 32
     """Start states of each simulator evaluation (held-out histories); 0 disables the evaluations."""
     sim_eval_horizon: int = 160
-    """Steps of each evaluation rollout (at most the simulator's time-out)."""
+    """Steps of each evaluation rollout (at most the simulator's time-out); also the selection's horizon."""
+    selection_starts: int = 32
+    """Training-split start states of each candidate's offline score (:mod:`mopo.selection`); 0 saves no
+    candidates and exports the last policy."""
     seed: int = 0
     """Seeds every generator (torch, NumPy, the imagination's draws, the evaluation starts)."""
     device: str = "auto"
@@ -121,10 +132,10 @@ class MopoConfig:
         for name, value in positive.items():
             if value < 1:
                 raise ConfigError(f"MopoConfig.{name}: must be >= 1, got {value}")
-        if self.sim_eval_starts < 0 or self.torch_threads < 0:
+        if min(self.sim_eval_starts, self.selection_starts, self.torch_threads) < 0:
             raise ConfigError(
-                f"MopoConfig: sim_eval_starts and torch_threads must be >= 0, got {self.sim_eval_starts}, "
-                f"{self.torch_threads}"
+                f"MopoConfig: sim_eval_starts, selection_starts and torch_threads must be >= 0, got "
+                f"{self.sim_eval_starts}, {self.selection_starts}, {self.torch_threads}"
             )
         if self.imagination.num_envs * self.num_steps_per_env < self.ppo.num_mini_batches:
             raise ConfigError(
@@ -205,7 +216,7 @@ def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> N
         )
 
 
-def export_policy(runner: OnPolicyRunner, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
+def export_policy(actor: MLPModel, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
     """TorchScript and ONNX (dynamic batch) exports of the deterministic policy, with ``metadata`` in both.
 
     The TorchScript file is rsl-rl's ``as_jit`` module (what ``runner.export_policy_to_jit`` writes) saved with
@@ -216,7 +227,6 @@ def export_policy(runner: OnPolicyRunner, folder: Path, metadata: dict[str, Any]
         Paths: ``jit``, ``onnx``, ``metadata``.
     """
     folder.mkdir(parents=True, exist_ok=True)
-    actor = runner.alg.get_policy()
     text = json.dumps(metadata, default=str)
     scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
     jit_path = atomic_write(
@@ -259,7 +269,8 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
 
     Returns:
         Summary: ``run_dir``, ``iterations``, ``checkpoint``, ``exports``, ``penalty_lambda``, ``uncertainty``,
-        ``last_imagination`` and ``last_sim`` metrics.
+        ``last_imagination`` and ``last_sim`` metrics, and ``selection`` (:func:`mopo.selection.hindsight`'s record
+        of the exported candidate, None when ``selection_starts`` is 0).
 
     Raises:
         ConfigError: On an empty or missing world model, or a run folder that cannot be resumed.
@@ -296,29 +307,28 @@ def _train_policy_locked(
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
     drop_rows_after(run_dir / "metrics.jsonl", completed)
+    drop_candidates_after(run_dir, completed)
 
-    evaluator, evaluate = None, None
-    if config.sim_eval_starts > 0:
-        eval_config = SimEvalConfig(config.sim_eval_starts, config.sim_eval_horizon, "val", config.seed)
-        evaluator = SimEvaluator.from_world_model(eval_config, imagination, world_model, data, task)
-        evaluate = functools.partial(_evaluate_in_sim, evaluator, run_dir, config.imagination.penalty_lambda)
+    evaluator, scorer = _evaluators(config, imagination, world_model, data, task)
+    evaluate = functools.partial(_evaluate, evaluator, scorer, run_dir, config.imagination.penalty_lambda)
     saved = {key: description[key] for key in ("penalty_lambda", "penalty", "uncertainty", "world_model", "config")}
     with MetricLogger.to_folder(run_dir, tensorboard=config.tensorboard) as logger, _console(rsl_dir):
         hooks = RunnerHooks(
             logger=logger,
             rollout_metrics=stats_env.pop,
-            evaluate=evaluate,
+            evaluate=evaluate if evaluator is not None or scorer is not None else None,
             eval_interval=config.sim_eval_interval,
             checkpoint=checkpoint,
             checkpoint_infos={"mopo": saved},
             progress=progress,
         )
         summary = runner.train(config.iterations, hooks, init_at_random_ep_len=config.init_at_random_ep_len)
-    if evaluator is not None:
-        evaluator.close()
+    for closing in (evaluator, scorer):
+        if closing is not None:
+            closing.close()
 
     runner.require_finite(f"{run_dir / 'exported'} not written")  # never a NaN policy file
-    exports = export_policy(runner, run_dir / "exported", _export_metadata(description, summary.iterations, task))
+    exports, selection = _export_selected(runner, run_dir, _export_metadata(description, summary.iterations, task))
     return {
         "run_dir": str(run_dir),
         "iterations": summary.iterations,
@@ -329,6 +339,7 @@ def _train_policy_locked(
         "uncertainty": description["uncertainty"],
         "last_imagination": summary.last_iteration,
         "last_sim": summary.last_evaluation,
+        "selection": selection,
     }
 
 
@@ -366,14 +377,66 @@ def _resume(runner: MopoRunner, env: ImaginationEnv, checkpoint: Path, config: M
     return runner.iterations_done
 
 
-def _evaluate_in_sim(
-    evaluator: SimEvaluator, run_dir: Path, penalty_lambda: float, runner: OnPolicyRunner, iteration: int
+def _evaluators(
+    config: MopoConfig, imagination: ImaginationConfig, world_model: LoadedWorldModel, data: ImaginationData, task: Task
+) -> tuple[SimEvaluator | None, CandidateScorer | None]:
+    """The simulator evaluator (held-out ``val`` starts) and the candidates' offline scorer (``train`` starts)."""
+    evaluator, scorer = None, None
+    if config.sim_eval_starts > 0:
+        eval_config = SimEvalConfig(config.sim_eval_starts, config.sim_eval_horizon, "val", config.seed)
+        evaluator = SimEvaluator.from_world_model(eval_config, imagination, world_model, data, task)
+    if config.selection_starts > 0:
+        score_config = SimEvalConfig(config.selection_starts, config.sim_eval_horizon, "train", config.seed)
+        scorer = CandidateScorer(score_config, imagination, world_model, data, task)
+    return evaluator, scorer
+
+
+def _evaluate(
+    evaluator: SimEvaluator | None,
+    scorer: CandidateScorer | None,
+    run_dir: Path,
+    penalty_lambda: float,
+    runner: OnPolicyRunner,
+    iteration: int,
 ) -> dict[str, float]:
-    """Evaluates the current policy in the simulator; writes ``sim_eval/iteration_NNNNNN.json``, returns ``sim/*``."""
-    result = evaluator.evaluate(runner.alg.get_policy().as_jit().eval())
-    result.provenance = {"penalty_lambda": penalty_lambda, "iteration": iteration}
-    atomic_write_json(run_dir / "sim_eval" / f"iteration_{iteration:06d}.json", result.to_dict())
-    return result.metrics("sim/")
+    """At an evaluation point: saves the policy as a scored candidate (``selection/*``), then evaluates it in the
+    simulator (``sim_eval/iteration_NNNNNN.json``, ``sim/*``); returns the metrics of both."""
+    actor = runner.alg.get_policy()
+    policy = actor.as_jit().eval()
+    metrics: dict[str, float] = {}
+    if scorer is not None:
+        score = scorer.score(policy)
+        save_candidate(run_dir, iteration, actor, score)
+        metrics.update({f"selection/offline_{key}": value for key, value in score.items()})
+    if evaluator is not None:
+        result = evaluator.evaluate(policy)
+        result.provenance = {"penalty_lambda": penalty_lambda, "iteration": iteration}
+        atomic_write_json(run_dir / "sim_eval" / f"iteration_{iteration:06d}.json", result.to_dict())
+        metrics.update(result.metrics("sim/"))
+    return metrics
+
+
+def _export_selected(
+    runner: OnPolicyRunner, run_dir: Path, metadata: dict[str, Any]
+) -> tuple[dict[str, str], dict[str, Any] | None]:
+    """Exports the offline-selected candidate (the last policy without candidates) and writes ``selection.json``.
+
+    Returns:
+        The export paths and the selection record (None without candidates).
+    """
+    actor = runner.alg.get_policy()
+    selected = select(run_dir)
+    if selected.record is None:
+        return export_policy(actor, run_dir / "exported", {**metadata, "selected_iteration": None}), None
+    atomic_write_json(run_dir / "selection.json", selected.record)
+    last = {name: tensor.detach().clone() for name, tensor in actor.state_dict().items()}
+    actor.load_state_dict(selected.actor_state_dict)
+    try:
+        iteration = selected.record["selected_iteration"]
+        exports = export_policy(actor, run_dir / "exported", {**metadata, "selected_iteration": iteration})
+    finally:
+        actor.load_state_dict(last)  # the runner keeps its last weights
+    return exports, selected.record
 
 
 def _export_metadata(description: dict[str, Any], iterations: int, task: Task) -> dict[str, Any]:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -14,6 +17,7 @@ from mopo.evaluate import (
     Rollout,
     SimEvalConfig,
     SimEvaluator,
+    behaviour_at_starts,
     compare,
     evaluate_policy,
     load_evaluate_config,
@@ -21,8 +25,10 @@ from mopo.evaluate import (
 )
 from mopo.imagination import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty
+from tests.worldmodel.test_dataset import make_meta, make_segment
 from worldmodel.config import ConfigError
 from worldmodel.data import Normalizer
+from worldmodel.dataset import DatasetWriter, EndReason, TrajectoryDataset
 from worldmodel.reference import ReferenceUncertainty
 from worldmodel.uncertainty import UNITS
 
@@ -150,3 +156,23 @@ def test_lambda_alias_and_bad_input(tmp_path) -> None:
         load_policy(tmp_path / "missing")
     with pytest.raises(ConfigError, match="num_starts and horizon"):
         SimEvalConfig(horizon=0)
+
+
+def test_behaviour_return_from_the_starts(tmp_path: Path) -> None:
+    """Hand-computed continuations of the behaviour policy from three starts (history 2, horizon 3)."""
+    meta = dataclasses.replace(make_meta(has_termination=True), has_rewards=True, has_end_reasons=True)
+    with DatasetWriter(tmp_path / "d", meta) as writer:
+        # seed 1: not terminated, cut at the cap after 8 rows; seed 0: terminated after 4 rows.
+        cut = make_segment(8, 1, meta)
+        writer.append_segment(**cut, rewards=np.arange(8.0), end_reason=EndReason.SEGMENT_CAP)
+        writer.append_segment(
+            **make_segment(4, 0, meta), rewards=[10.0, 20.0, 30.0, 0.0], end_reason=EndReason.TERMINATED
+        )
+    dataset = TrajectoryDataset.open(tmp_path / "d")
+    # Start rows 0 and 5 of the first segment, row 8 (the second segment's first row): rollouts begin one row later.
+    result = behaviour_at_starts(dataset, np.array([0, 5, 8]), history=2, horizon=3)
+    # From row 1: rewards 1 + 2 + 3 = 6 (complete). From row 6: one recorded step (reward 6) before the cap cut,
+    # incomplete. From row 9: rewards 20 + 30, then the termination: complete.
+    assert result["complete_starts"] == 2 and result["starts"] == 3
+    assert result["return_at_starts"] == pytest.approx((6.0 + 50.0) / 2)
+    assert result["reward_per_step_at_starts"] == pytest.approx((6.0 + 6.0 + 50.0) / (3 + 1 + 2))

@@ -50,8 +50,15 @@ def test_sweep_resumes_without_redoing_finished_cells(wm_run: Path, tmp_path: Pa
         assert cell["penalty_mode"] == "normalized" and cell["u_ref"] > 0
         assert cell["u_ref_source"]["source"] == "validation_metrics"  # the tiny run is not adaptive
     assert penalized[0.0] == pytest.approx(0.0, abs=1e-6) and penalized[2.0] >= 0.0
+    for row in rows:  # the decision columns: offline selection, behaviour comparison, dimensionless u
+        assert int(row["selected_iteration"]) in (2, 3) and float(row["regret"]) >= 0.0  # candidates at K=2 and 3
+        improvement = float(row["simulated_return"]) - float(row["behaviour_return"])
+        assert improvement == pytest.approx(float(row["improvement"]), rel=1e-6)
+        assert float(row["u_ratio"]) > 0.0
     table = (tmp_path / "sweep.md").read_text()
     assert "| 0 | 1 |" in table and "| 2 | 1 |" in table
+    assert "sim − behaviour" in table and "selection regret" in table and "**Verdict.** " in table
+    assert "On this data pick λ=" in table
     for name in ("returns_over_lambda", "gap_over_lambda", "uncertainty_over_lambda", "curves_over_iterations"):
         assert (tmp_path / f"{name}.png").stat().st_size > 0
 

@@ -111,6 +111,12 @@ def test_checkpoint_and_exports(trained, task) -> None:
     assert checkpoint["infos"]["mopo"]["uncertainty"] == "disagreement"
     policy, metadata = load_policy(run_dir)
     assert metadata["penalty_lambda"] == 0.5 and metadata["iterations"] == 3
+    # the export is the offline-selected candidate, one of the evaluation points K = 2 and the last
+    assert metadata["selected_iteration"] == summary["selection"]["selected_iteration"] in (2, 3)
+    assert sorted(path.name for path in (run_dir / "candidates").iterdir()) == [
+        "iteration_000002.pt",
+        "iteration_000003.pt",
+    ]
     obs = torch.randn(7, task.observation_dim)
     actions = policy(obs)
     assert actions.shape == (7, task.action_dim)

@@ -1,0 +1,281 @@
+"""A λ sweep's numbers as a decision aid (paper, Appendix C): per (λ, κ) mean ± std over seeds, the iteration where
+imagination and simulation separate, the λ an offline rule picks beside the one the simulator would pick, and a
+verdict computed from the numbers.
+
+Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what they do not hold directly:
+
+- ``u_ratio``: mean u / u_ref along the imagined evaluation rollouts (dimensionless, 1 = the calibrated uncertainty);
+- ``behaviour_return``: the behaviour policy's own return from the evaluation's start states at the same horizon,
+  from the dataset's recorded rewards (``behaviour.at_starts.return_at_starts``,
+  :func:`mopo.evaluate.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
+  reward per step times the horizon (``behaviour.best_return_at_horizon``); ``improvement`` = simulated - behaviour;
+- ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`).
+
+Rules, stated once:
+
+- **Separation** (:func:`separation_iteration`): the first simulator-evaluation iteration from which on the mean
+  gap (imagined - simulated) exceeds :data:`SEPARATION_FRACTION` of |imagined| at every later evaluation.
+- **Offline λ pick** (:func:`pick_offline`): the largest λ whose mean offline criterion (the selected checkpoint's
+  penalized imagined return from training-split starts) is within one seed std of the best mean: a larger penalty
+  is the safer policy (it stays where the model is certain) and is taken as long as it costs no more than seed
+  noise on the objective PPO maximized. The simulator's pick (:func:`pick_simulated`) is the best mean simulated
+  return, shown beside it and never used by the offline rule.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from worldmodel.metrics import read_jsonl
+
+SEPARATION_FRACTION = 0.1
+"""The gap counts as a separation above this fraction of |imagined return|."""
+
+STATS = (
+    "imagined_return",
+    "imagined_penalized_return",
+    "offline_return",
+    "simulated_return",
+    "gap",
+    "u_ratio",
+    "imagined_episode_length",
+    "behaviour_return",
+    "improvement",
+    "selected_iteration",
+    "regret",
+)
+"""The per-cell numbers summarized as mean ± std over seeds."""
+
+
+def cell_row(cell: dict[str, Any]) -> dict[str, Any]:
+    """``cell`` with the derived columns of the module docstring (None where the cell lacks the inputs)."""
+    recorded = cell.get("behaviour") or {}
+    behaviour = (recorded.get("at_starts") or {}).get("return_at_starts")
+    if behaviour is None:  # a dataset without rewards (format 1): the per-step proxy
+        behaviour = recorded.get("best_return_at_horizon")
+    selection = cell.get("selection") or {}
+    u_ref, u_mean = cell.get("u_ref"), cell.get("uncertainty_mean")
+    simulated = cell.get("simulated_return")
+    return {
+        **cell,
+        "truncate_kappa": cell.get("truncate_kappa"),
+        "u_ratio": u_mean / u_ref if u_ref and u_mean is not None else None,
+        "behaviour_return": behaviour,
+        "improvement": simulated - behaviour if behaviour is not None and simulated is not None else None,
+        "offline_return": selection.get("selected_offline_return"),
+        "selected_iteration": selection.get("selected_iteration"),
+        "hindsight_iteration": selection.get("hindsight_iteration"),
+        "regret": selection.get("regret"),
+    }
+
+
+def _stats(values: list[Any]) -> tuple[float, float]:
+    """Mean and std over the finite values (NaN, NaN when there is none)."""
+    array = np.array([np.nan if v is None else v for v in values], dtype=float)
+    finite = array[np.isfinite(array)]
+    return (float(finite.mean()), float(finite.std())) if len(finite) else (float("nan"), float("nan"))
+
+
+def group_key(cell: dict[str, Any]) -> tuple[float, float | None]:
+    """(λ, κ) of a cell; κ is None without uncertainty time-outs."""
+    return cell["penalty_lambda"], cell.get("truncate_kappa")
+
+
+def summarize(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (λ, κ), sorted by κ then λ: ``penalty_lambda``, ``truncate_kappa``, ``seeds`` and a
+    ``(mean, std)`` pair over the seeds for every key of :data:`STATS`."""
+    rows = [cell_row(cell) for cell in cells]
+    keys = sorted({group_key(row) for row in rows}, key=lambda k: (-np.inf if k[1] is None else k[1], k[0]))
+    summary = []
+    for key in keys:
+        group = [row for row in rows if group_key(row) == key]
+        stats = {name: _stats([row.get(name) for row in group]) for name in STATS}
+        summary.append({"penalty_lambda": key[0], "truncate_kappa": key[1], "seeds": len(group), **stats})
+    return summary
+
+
+def iteration_curves(cells: list[dict[str, Any]]) -> dict[tuple[float, float | None], dict[str, np.ndarray]]:
+    """Per (λ, κ): ``steps`` (T,) of the periodic simulator evaluations common to every seed's ``metrics.jsonl``
+    and ``imagined`` / ``simulated`` (S, T) over the seeds that have them (groups without any are left out)."""
+    curves = {}
+    for key in sorted({group_key(cell) for cell in cells}, key=lambda k: (k[1] is not None, k[1] or 0.0, k[0])):
+        runs = []
+        for cell in (c for c in cells if group_key(c) == key):
+            path = Path(cell["run_dir"]) / "metrics.jsonl"
+            rows = [row for row in read_jsonl(path) if row.get("sim/return") is not None] if path.exists() else []
+            if rows:
+                runs.append({row["step"]: (row["sim/imagined_return"], row["sim/return"]) for row in rows})
+        if not runs:
+            continue
+        steps = sorted(set.intersection(*(set(run) for run in runs)))
+        values = np.array([[run[step] for step in steps] for run in runs], dtype=float).reshape(len(runs), -1, 2)
+        curves[key] = {"steps": np.array(steps), "imagined": values[..., 0], "simulated": values[..., 1]}
+    return curves
+
+
+def separation_iteration(
+    steps: np.ndarray, imagined: np.ndarray, simulated: np.ndarray, fraction: float = SEPARATION_FRACTION
+) -> int | None:
+    """The first of ``steps`` (T,) from which on ``imagined - simulated`` (T,) exceeds ``fraction * |imagined|`` at
+    every later step; None when the last step does not."""
+    separated = (imagined - simulated) > fraction * np.abs(imagined)
+    if len(separated) == 0 or not separated[-1]:
+        return None
+    last_below = np.flatnonzero(~separated)
+    return int(steps[last_below[-1] + 1 if len(last_below) else 0])
+
+
+def _label(row: dict[str, Any]) -> str:
+    kappa = row["truncate_kappa"]
+    return f"λ={row['penalty_lambda']:g}" + (f", κ={kappa:g}" if kappa is not None else "")
+
+
+def pick_offline(summary: list[dict[str, Any]], key: str = "offline_return") -> dict[str, Any] | None:
+    """The offline rule's row (module docstring), or None when no row has the criterion."""
+    known = [row for row in summary if np.isfinite(row[key][0])]
+    if not known:
+        return None
+    best = max(known, key=lambda row: row[key][0])
+    close = [row for row in known if row[key][0] >= best[key][0] - best[key][1]]
+    return max(close, key=lambda row: (row["penalty_lambda"], row[key][0]))
+
+
+def pick_simulated(summary: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The row with the best mean simulated return (what a simulator would choose), or None."""
+    known = [row for row in summary if np.isfinite(row["simulated_return"][0])]
+    return max(known, key=lambda row: row["simulated_return"][0]) if known else None
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of (n,) ``x`` and ``y`` (average ranks on ties); NaN when a side is constant."""
+
+    def ranks(values: np.ndarray) -> np.ndarray:
+        order = np.empty(len(values))
+        order[values.argsort(kind="stable")] = np.arange(len(values))
+        for value in np.unique(values):
+            order[values == value] = order[values == value].mean()
+        return order
+
+    rx, ry = ranks(np.asarray(x, dtype=float)), ranks(np.asarray(y, dtype=float))
+    if rx.std() == 0 or ry.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def _gap_sentence(summary: list[dict[str, Any]]) -> str:
+    parts = []
+    for kappa in dict.fromkeys(row["truncate_kappa"] for row in summary):
+        rows = [row for row in summary if row["truncate_kappa"] == kappa and np.isfinite(row["gap"][0])]
+        where = f" (κ={kappa:g})" if kappa is not None else ""
+        numbers = ", ".join(f"λ={row['penalty_lambda']:g}: {row['gap'][0]:.3g} ± {row['gap'][1]:.2g}" for row in rows)
+        if len(rows) < 2:
+            parts.append(f"With one λ{where} there is no trend of the gap to judge ({numbers or 'no gap'}).")
+            continue
+        rho = spearman(np.array([r["penalty_lambda"] for r in rows]), np.array([r["gap"][0] for r in rows]))
+        trend = "shrinks" if rho < 0 else "grows" if rho > 0 else "shows no monotone trend"
+        parts.append(
+            f"The imagined-to-simulated gap{where} {trend} with λ (Spearman ρ = {rho:+.2f} over {len(rows)} λ "
+            f"values; mean gap {numbers})."
+        )
+    return " ".join(parts)
+
+
+def _behaviour_sentence(summary: list[dict[str, Any]]) -> str:
+    known = [row for row in summary if np.isfinite(row["improvement"][0])]
+    if not known:
+        return "The behaviour policy's return is unknown (no behaviour.jsonl beside the dataset); nothing is compared."
+    beats = [row for row in known if row["improvement"][0] > row["improvement"][1] and row["improvement"][0] > 0]
+    best = max(known, key=lambda row: row["improvement"][0])
+    spread = "" if best["seeds"] > 1 else " (one seed: no spread over seeds to compare with)"
+    if beats:
+        names = ", ".join(f"{_label(r)} (+{r['improvement'][0]:.3g} ± {r['improvement'][1]:.2g})" for r in beats)
+        return f"The offline policy beats the behaviour policy by more than the seeds' std at {names}{spread}."
+    return (
+        "No λ's offline policy beats the behaviour policy by more than the seeds' std; the best is "
+        f"{_label(best)} with simulated - behaviour = {best['improvement'][0]:+.3g} ± {best['improvement'][1]:.2g}"
+        f"{spread}."
+    )
+
+
+def _pick_sentence(summary: list[dict[str, Any]]) -> str:
+    offline, simulated = pick_offline(summary), pick_simulated(summary)
+    if offline is None:
+        return "No cell has an offline selection criterion, so the offline rule picks no λ."
+    text = (
+        f"On this data pick {_label(offline)} (offline rule: the largest λ whose offline criterion is within one "
+        f"seed std of the best; its criterion {offline['offline_return'][0]:.3g} ± {offline['offline_return'][1]:.2g}, "
+        f"simulated return {offline['simulated_return'][0]:.3g})."
+    )
+    if simulated is not None and simulated is not offline:
+        loss = simulated["simulated_return"][0] - offline["simulated_return"][0]
+        text += (
+            f" The simulator would have chosen {_label(simulated)} (simulated return "
+            f"{simulated['simulated_return'][0]:.3g}, {loss:.3g} more than the offline pick)."
+        )
+    elif simulated is not None:
+        text += " The simulator would have chosen the same."
+    return text
+
+
+def _regret_sentence(summary: list[dict[str, Any]]) -> str:
+    regrets = [row["regret"][0] for row in summary if np.isfinite(row["regret"][0])]
+    if not regrets:
+        return ""
+    worst = max((row for row in summary if np.isfinite(row["regret"][0])), key=lambda row: row["regret"][0])
+    return (
+        f"Choosing the checkpoint offline cost a mean regret of {np.mean(regrets):.3g} simulated return against the "
+        f"best candidate in hindsight (largest at {_label(worst)}: {worst['regret'][0]:.3g})."
+    )
+
+
+def verdict(summary: list[dict[str, Any]]) -> str:
+    """One paragraph from :func:`summarize`'s rows: whether the gap shrinks with λ (Spearman sign over λ of the mean
+    gap, with the numbers), whether any λ's offline policy beats the behaviour policy by more than the seeds' std,
+    the offline λ pick beside the simulator's, and the cost of offline checkpoint selection."""
+    parts = [_gap_sentence(summary), _behaviour_sentence(summary), _pick_sentence(summary), _regret_sentence(summary)]
+    return " ".join(part for part in parts if part)
+
+
+def _pm(pair: tuple[float, float], fmt: str = "{:.4g}") -> str:
+    mean, std = pair
+    return "n/a" if not np.isfinite(mean) else f"{fmt.format(mean)} ± {fmt.format(std)}"
+
+
+TABLE = (
+    ("imagined_return", "imagined return"),
+    ("imagined_penalized_return", "imagined − λ·u"),
+    ("offline_return", "offline criterion"),
+    ("simulated_return", "simulated return"),
+    ("gap", "gap (imagined − sim)"),
+    ("u_ratio", "mean u/u_ref"),
+    ("imagined_episode_length", "imagined length"),
+    ("behaviour_return", "behaviour @ horizon"),
+    ("improvement", "sim − behaviour"),
+    ("selected_iteration", "selected iteration"),
+    ("regret", "selection regret"),
+)
+"""The Markdown table's columns after λ (and κ) and seeds."""
+
+
+def markdown_table(summary: list[dict[str, Any]], separation: dict[tuple[float, float | None], int | None]) -> str:
+    """One row per (λ, κ), mean ± std over seeds, with the separation iteration and the notes that define them."""
+    with_kappa = any(row["truncate_kappa"] is not None for row in summary)
+    head = ["λ", *(["κ"] if with_kappa else []), "seeds", *(title for _, title in TABLE), "separates at"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in summary:
+        kappa = [] if not with_kappa else ["—" if row["truncate_kappa"] is None else f"{row['truncate_kappa']:g}"]
+        split = separation.get((row["penalty_lambda"], row["truncate_kappa"]))
+        cells = [f"{row['penalty_lambda']:g}", *kappa, str(row["seeds"]), *(_pm(row[key]) for key, _ in TABLE)]
+        lines.append("| " + " | ".join([*cells, "—" if split is None else str(split)]) + " |")
+    notes = (
+        "Returns over the evaluation horizon from the held-out starts of the final simulator evaluation of the "
+        "exported (offline-selected) policy; mean ± std over seeds. Offline criterion: that checkpoint's penalized "
+        "imagined return from training-split starts (what selected it). Behaviour @ horizon: the behaviour policy's "
+        "best reward per step × horizon. Selection regret: best simulated return over the candidates in hindsight "
+        "minus the selected one's. Separates at: the first simulator-evaluation iteration from which on the mean "
+        f"gap exceeds {100 * SEPARATION_FRACTION:.0f}% of |imagined return| (— : never)."
+    )
+    return "\n".join(lines) + "\n\n" + notes + "\n"
