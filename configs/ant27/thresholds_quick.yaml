@@ -1,0 +1,58 @@
+# Frozen uncertainty thresholds for adaptive rollout truncation, written by `mopo calibrate`.
+# thresholds[anchor@k]: median over the full-horizon warm-up iterations of the batch-mean epistemic
+# uncertainty at forecast step k, averaged over the runs listed.
+# source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
+# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
+ensemble:
+  thresholds:
+    anchor@2: 0.006133776953599106
+    anchor@4: 0.008594568343445038
+    anchor@6: 0.009247977509706592
+    anchor@8: 0.009482866182224825
+  source:
+    task: ant27
+    state_dim: 27
+    state_layout:
+      torso_height: [0, 1]
+      torso_orientation: [1, 5]
+      joint_pos: [5, 13]
+      torso_lin_vel: [13, 16]
+      torso_ang_vel: [16, 19]
+      joint_vel: [19, 27]
+    dataset: runs/collect/ant27_quick/dataset
+    dataset_rows: 102717
+    dataset_id: 5a64b3b32c056245
+  per_run:
+  - anchor@2: 0.005876974231796339
+    anchor@4: 0.008192798763047904
+    anchor@6: 0.008697756449691951
+    anchor@8: 0.00886176060885191
+  - anchor@2: 0.0061707500426564366
+    anchor@4: 0.008681826759129763
+    anchor@6: 0.009497001039562747
+    anchor@8: 0.00989001538255252
+  - anchor@2: 0.00635360658634454
+    anchor@4: 0.008909079508157447
+    anchor@6: 0.009549175039865077
+    anchor@8: 0.009696822555270046
+  runs:
+  - runs/calibrate/ant27_quick/seed_0
+  - runs/calibrate/ant27_quick/seed_1
+  - runs/calibrate/ant27_quick/seed_2
+  warmup: [25, 5]
+  calibrate_config:
+    train_config: configs/ant27/wm_fixed32_quick.yaml
+    train_overrides: []
+    seeds: 3
+    anchors: [2, 4, 6, 8]
+    output: configs/ant27/thresholds_quick.yaml
+    run_dir: runs/calibrate/ant27_quick
+  versions:
+    python: 3.11.7
+    mopo-wm: 0.1.0
+    torch: 2.13.0+cpu
+    rsl-rl-lib: 5.5.1
+    gymnasium: 1.4.0
+    mujoco: 4.1.0
+    numpy: 2.4.6
+    tensordict: 0.15.7
