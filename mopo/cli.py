@@ -172,22 +172,17 @@ def _run_train_wm(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_export_dataset(args: argparse.Namespace) -> int:
-    from envs.dataset_io import ExportConfig, export_dataset
+def _run_dataset_io(args: argparse.Namespace) -> int:
+    """``export-dataset`` and ``import-dataset``: one config and one function each, the same output."""
+    from envs import dataset_io
 
-    summary = export_dataset(load_config(ExportConfig, args.config, args.overrides))
+    schema, convert = {
+        "export-dataset": (dataset_io.ExportConfig, dataset_io.export_dataset),
+        "import-dataset": (dataset_io.ImportConfig, dataset_io.import_dataset),
+    }[args.command]
+    summary = convert(load_config(schema, args.config, args.overrides))
     if summary["note"]:
-        print(f"mopo export-dataset: {summary['note']}", file=sys.stderr)
-    print(json.dumps(summary, indent=2, default=str))
-    return 0
-
-
-def _run_import_dataset(args: argparse.Namespace) -> int:
-    from envs.dataset_io import ImportConfig, import_dataset
-
-    summary = import_dataset(load_config(ImportConfig, args.config, args.overrides))
-    if summary["note"]:
-        print(f"mopo import-dataset: {summary['note']}", file=sys.stderr)
+        print(f"mopo {args.command}: {summary['note']}", file=sys.stderr)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -293,8 +288,8 @@ def _run_film(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "collect": ("train PPO in the MuJoCo simulator and log every transition into a dataset", _run_collect),
-    "export-dataset": ("a dataset as Minari, or as a D4RL-style .npz / .hdf5 file", _run_export_dataset),
-    "import-dataset": ("a Minari dataset or a D4RL-style file as a new dataset folder", _run_import_dataset),
+    "export-dataset": ("a dataset as Minari, or as a D4RL-style .npz / .hdf5 file", _run_dataset_io),
+    "import-dataset": ("a Minari dataset or a D4RL-style file as a new dataset folder", _run_dataset_io),
     "tasks": ("the registered tasks (built-in and from the mopo_wm.tasks entry points)", _run_tasks),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),

@@ -147,3 +147,15 @@ def test_config_errors_are_named() -> None:
         ExportConfig(dataset="d", format="minari")
     with pytest.raises(ConfigError, match=r"import.task: unknown task 'nope'"):
         ImportConfig(path="x.npz", out="d", task="nope")
+
+
+def test_cli_export_and_import_round_trip(collected: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from mopo.cli import main
+
+    file, back = tmp_path / "cli.npz", tmp_path / "cli_back"
+    assert main(["export-dataset", f"dataset={collected}", f"path={file}"]) == 0
+    assert main(["import-dataset", "format=npz", f"path={file}", "task=ant27", f"out={back}"]) == 0
+    assert_same(TrajectoryDataset.open(collected), TrajectoryDataset.open(back))
+    # A wrong task is one line on stderr and exit code 2, not a traceback.
+    assert main(["import-dataset", "format=npz", f"path={file}", "task=anymal", f"out={tmp_path / 'x'}"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
