@@ -56,7 +56,7 @@ from mopo.dynamics import (
 )
 from mopo.imagination import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty, resolve_penalty
-from mopo.starts import start_rows
+from mopo.starts import draw_starts
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import ConfigError, ConfigFiles, from_dict, load_config, merge, replace, to_dict
 from worldmodel.data import Batch, Normalizer
@@ -246,16 +246,15 @@ class SimEvaluator:
         """
         task = task or make_task(world_model.meta.task)
         windows = data.val if config.split == "val" else data.train
-        candidates = start_rows(data.dataset, windows.segment_ids, imagination.history)
-        if candidates.size == 0:
-            raise ConfigError(
-                f"eval: the {config.split} split of {data.dataset.path} has no span of {imagination.history} rows "
-                "with a non-terminal last row; lower imagination.history or use longer segments"
-            )
-        rng = np.random.default_rng(config.seed)
-        count = min(config.num_starts, candidates.size)
-        starts = np.sort(rng.choice(candidates, size=count, replace=False))
-        histories = windows.rows(starts, imagination.history)
+        starts, histories = draw_starts(
+            windows,
+            imagination.history,
+            config.num_starts,
+            config.seed,
+            f"eval: the {config.split} split",
+            "lower imagination.history or use longer segments",
+        )
+        count = starts.size
         normalizer = world_model.normalizer.to(histories.states.device)
         device = histories.states.device
         simulator = SimulatorBackend(task, count, normalizer, config.seed, device)

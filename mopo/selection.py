@@ -40,9 +40,9 @@ from envs.task import Task
 from mopo.dynamics import ImaginationData, WorldModelBackend
 from mopo.evaluate import Policy, SimEvalConfig, SimEvaluator
 from mopo.imagination import ImaginationConfig
-from mopo.starts import start_rows
+from mopo.starts import draw_starts
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError, replace
+from worldmodel.config import replace
 from worldmodel.io import atomic_torch_save
 
 CRITERION = "offline_penalized_return"
@@ -80,16 +80,15 @@ class CandidateScorer:
         task: Task,
     ) -> None:
         assert config.split == "train", "selection never uses the simulator evaluation's (val) starts"
-        candidates = start_rows(data.dataset, data.train.segment_ids, imagination.history)
-        if candidates.size == 0:
-            raise ConfigError(
-                f"selection: the train split of {data.dataset.path} has no span of {imagination.history} rows; "
-                "lower imagination.history or set selection_starts=0"
-            )
-        rng = np.random.default_rng(config.seed)
-        count = min(config.num_starts, candidates.size)
-        starts = np.sort(rng.choice(candidates, size=count, replace=False))
-        histories = data.train.rows(starts, imagination.history)
+        starts, histories = draw_starts(
+            data.train,
+            imagination.history,
+            config.num_starts,
+            config.seed,
+            "selection: the train split",
+            "lower imagination.history or set selection_starts=0",
+        )
+        count = starts.size
         settings = replace(imagination, horizon=config.horizon, num_envs=count, truncate_kappa=None)
         self.backend = WorldModelBackend(settings, world_model, task, data.train, data.state_bounds, count)
         normalizer = world_model.normalizer.to(histories.states.device)

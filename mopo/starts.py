@@ -47,6 +47,28 @@ def start_rows(dataset: TrajectoryDataset, segment_ids: np.ndarray, history: int
     return first + offsets
 
 
+def draw_starts(
+    windows: WindowData, history: int, count: int, seed: int, where: str, remedy: str
+) -> tuple[np.ndarray, Batch]:
+    """``count`` distinct start rows drawn from every span of a split (:func:`start_rows`), sorted, and their
+    histories: the fixed starts of an evaluation.
+
+    Returns:
+        starts (K,) int64 with K = min(count, spans), and their normalized histories (K, history, ...).
+
+    Raises:
+        ConfigError: Naming ``where`` and ``remedy`` if the split has no span of ``history`` rows.
+    """
+    candidates = start_rows(windows.dataset, windows.segment_ids, history)
+    if candidates.size == 0:
+        raise ConfigError(
+            f"{where} of {windows.dataset.path} has no span of {history} rows with a non-terminal last row; {remedy}"
+        )
+    rng = np.random.default_rng(seed)
+    starts = np.sort(rng.choice(candidates, size=min(count, candidates.size), replace=False))
+    return starts, windows.rows(starts, history)
+
+
 class StartSampler:
     """Draws start histories uniformly from every span of ``history`` rows of a split (:func:`start_rows`).
 
