@@ -15,7 +15,8 @@ transition per simulator step.
 Output folder ``out_dir``::
 
     dataset/          the TrajectoryDataset (flushed after every PPO rollout)
-    behaviour.jsonl   one row per PPO iteration: behaviour policy's mean episode return etc.
+    behaviour.jsonl   one row per PPO iteration: behaviour policy's mean episode return, mean step reward and,
+                      where the simulator reports them, each reward term's mean per step (``reward/<term>``)
     ppo_final.pt      final PPO checkpoint (OnPolicyRunner.save)
     ppo/              rsl-rl's TensorBoard events and its console log (rsl_rl.log), when tensorboard is on
 
@@ -247,8 +248,8 @@ ProgressCallback = Callable[[CollectProgress], None]
 
 
 class RecordingVecEnv(VecEnvWrapper):
-    """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step`` also goes to a recorder; each
-    rollout end to a callback.
+    """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step``'s transition and its
+    ``extras["log"]`` also go to a recorder; each rollout end to a callback.
 
     ``on_rollout_end()`` is called after every ``rollout_steps`` steps, i.e. after each PPO rollout (the
     runner calls ``step`` exactly ``num_steps_per_env`` times per iteration).
@@ -257,7 +258,7 @@ class RecordingVecEnv(VecEnvWrapper):
     def __init__(
         self,
         env: VecEnv,
-        record: Callable[[Transition], None],
+        record: Callable[[Transition, dict[str, torch.Tensor]], None],
         rollout_steps: int,
         on_rollout_end: Callable[[], None],
     ) -> None:
@@ -269,7 +270,7 @@ class RecordingVecEnv(VecEnvWrapper):
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         obs, rewards, dones, extras = self.env.step(actions)
-        self._record(extras["transition"])
+        self._record(extras["transition"], extras.get("log", {}))
         self._steps += 1
         if self._steps % self._rollout_steps == 0:
             self._on_rollout_end()
@@ -346,10 +347,14 @@ def _collect_into(config: CollectConfig, out: Path, progress: ProgressCallback |
         episode_return = np.zeros(config.num_envs)
         rollout_returns: list[np.ndarray] = []
         rollout_rewards: list[float] = []
+        rollout_terms: dict[str, list[float]] = {}
 
-        def record(transition: Transition) -> None:
+        def record(transition: Transition, log: dict[str, torch.Tensor]) -> None:
             recorder.record(transition)
             rollout_rewards.append(float(transition.rewards.mean()))
+            for key, value in log.items():
+                if key.startswith("/reward/"):
+                    rollout_terms.setdefault(key[1:], []).append(float(value))
             episode_return[:] += transition.rewards
             ended = transition.terminated | transition.truncated
             if ended.any():
@@ -371,10 +376,12 @@ def _collect_into(config: CollectConfig, out: Path, progress: ProgressCallback |
                     "mean_step_reward": float(np.mean(rollout_rewards)),
                     "transitions": float(recorder.num_transitions),
                     "segments": float(recorder.num_segments),
+                    **{key: float(np.mean(values)) for key, values in rollout_terms.items()},
                 },
             )
             rollout_returns.clear()
             rollout_rewards.clear()
+            rollout_terms.clear()
             if progress is not None:
                 elapsed = time.perf_counter() - start
                 rate = recorder.num_transitions / max(elapsed, 1e-9)

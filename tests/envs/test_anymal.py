@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -353,6 +354,12 @@ def test_tiny_collection_records_contacts_and_terminations(tmp_path: Path) -> No
     for i in range(dataset.num_segments):
         segment = dataset.segment(i)
         assert not segment["terminated"][:-1].any() and not segment["actions"][-1].any()
+    # behaviour.jsonl carries each reward term's per-step mean, and the terms add up to the step reward.
+    rows = [json.loads(line) for line in (tmp_path / "behaviour.jsonl").read_text().splitlines()]
+    for row in rows:
+        terms = {key: value for key, value in row.items() if key.startswith("reward/")}
+        assert set(terms) == {f"reward/{name}" for name in REWARD_WEIGHTS}
+        assert abs(sum(terms.values()) - row["mean_step_reward"]) < 1e-6  # float64 means of the same 40 steps
 
 
 def test_shipped_anymal_configs_have_the_documented_sizes() -> None:

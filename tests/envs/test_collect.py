@@ -98,7 +98,7 @@ def test_end_reasons_and_rewards_agree_with_the_stream(collection) -> None:
     stored = np.delete(dataset.rewards, last).astype(np.float64)
     assert (
         abs(stored.mean() - np.mean(steps)) < 1e-5
-    )  # float32 storage of rewards of ~1    assert worst_open_loop < 1e-3, worst_open_loop
+    )  # float32 storage of rewards of ~1
 
 
 def test_same_seed_same_dataset_and_refusal_to_overwrite(collection, tmp_path: Path) -> None:
