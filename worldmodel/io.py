@@ -27,7 +27,9 @@ _TRACKED_PACKAGES = ("mopo-wm", "torch", "rsl-rl-lib", "gymnasium", "mujoco", "n
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Writes ``path`` by calling ``write(tmp_path)`` on a temporary file beside it, then renaming it.
 
-    The rename is atomic on POSIX file systems, so readers see either the old file or the new one.
+    The rename is atomic on POSIX file systems, so readers see either the old file or the new one. The file gets
+    the permissions a plain ``open`` would give it (0666 less the umask): ``mkstemp``'s 0600 would hide exported
+    datasets, checkpoints and policies from the other users of a shared machine.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -36,11 +38,19 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     tmp_path = Path(tmp)
     try:
         write(tmp_path)
+        os.chmod(tmp_path, 0o666 & ~_current_umask())
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
     return path
+
+
+def _current_umask() -> int:
+    """The process's umask (reading it means setting it, so it is set straight back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
