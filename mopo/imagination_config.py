@@ -20,7 +20,7 @@ UncertaintyKind = Estimator
 PredictionKind = Literal["random_head", "mean", "sample"]
 TerminationKind = Literal["task", "learned", "either"]
 StartSplit = Literal["train", "val"]
-PenaltyMode = Literal["normalized", "raw"]
+PenaltyMode = Literal["normalized", "reward_scaled", "raw"]
 
 
 @dataclass
@@ -39,7 +39,9 @@ class ImaginationConfig:
     penalty: PenaltyMode = "normalized"
     """``normalized``: ``r - lambda * u / u_ref``, u_ref the world model's reference uncertainty
     (:func:`worldmodel.reference.reference_uncertainty`), so lambda = 1 costs one reward unit per step at the
-    calibrated uncertainty; ``raw``: ``r - lambda * u`` (lambda then carries the units of u)."""
+    calibrated uncertainty; ``reward_scaled``: ``r - lambda * r_scale * u / u_ref``, r_scale the std of the data's
+    per-step reward, so lambda = 1 costs one typical reward change per step at the calibrated uncertainty
+    (:mod:`mopo.penalty` says why); ``raw``: ``r - lambda * u`` (lambda then carries the units of u)."""
     reference_step: int = 2
     """Forecast step of u_ref when it is a validation or measured value (not a calibrated threshold T); 2 is the
     paper's anchor."""

@@ -9,6 +9,12 @@ the evaluator (``mopo/evaluate.py``) from every imagined return, both through :m
   else its validation u at ``reference_step``, else measured), in the same units as u;
 - ``normalized`` (default): ``penalty = lambda * u / u_ref``: dimensionless, lambda = 1 costs one reward unit per
   step at the calibrated uncertainty. ``raw``: ``penalty = lambda * u`` (lambda in reward per unit of u).
+- ``reward_scaled``: ``penalty = lambda * r_scale * u / u_ref``, r_scale the standard deviation of the per-step
+  reward over the training segments of the data (:func:`reward_scale`), so lambda = 1 costs one typical reward
+  change per step at the calibrated uncertainty, whatever the task's reward units. ``normalized`` charges one
+  reward unit, which is the size of Ant's per-step reward (about 1) but 50 to 300 times ANYmal-D's (rewards of a
+  few 1e-3 per step, dt-scaled terms): measured, ANYmal's penalized returns were -245 to -1767 against returns
+  near 0 (RESULTS.md, claim 14).
 
 MOPO's ``max_std`` estimator is normalized consistently: there is no recorded max_std of training, so its u_ref
 is measured on the world model's windows with the same rollout and at the same forecast step as a measured
@@ -32,6 +38,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -43,17 +50,23 @@ from worldmodel.reference import ReferenceUncertainty, reference_uncertainty
 from worldmodel.uncertainty import UNITS, Estimator
 
 
+FORMULAS = {"normalized": "lambda * u / u_ref", "reward_scaled": "lambda * r_scale * u / u_ref", "raw": "lambda * u"}
+"""The penalty of each mode, as every artifact that records lambda writes it."""
+
+
 @dataclass(frozen=True)
 class UncertaintyPenalty:
-    """``lambda * u / u_ref`` (``normalized``) or ``lambda * u`` (``raw``) of per-env uncertainties u (N,).
+    """``lambda * u / u_ref`` (``normalized``), ``lambda * r_scale * u / u_ref`` (``reward_scaled``) or
+    ``lambda * u`` (``raw``) of per-env uncertainties u (N,).
 
     Attributes:
         penalty_lambda: lambda (>= 0).
-        mode: ``normalized`` or ``raw``.
+        mode: ``normalized``, ``reward_scaled`` or ``raw``.
         estimator: The estimator of u (``disagreement`` or ``max_std``).
-        reference: u_ref; required for ``normalized`` and for truncation, recorded when present.
+        reference: u_ref; required for ``normalized``, ``reward_scaled`` and truncation, recorded when present.
         truncate_kappa: kappa of uncertainty truncation, or None.
         max_penalty_ratio: u is clipped at ``max_penalty_ratio * u_ref`` inside the penalty (finite, > 0).
+        reward_scale: r_scale (finite, > 0), required for ``reward_scaled`` (:func:`reward_scale`).
     """
 
     penalty_lambda: float
@@ -62,14 +75,21 @@ class UncertaintyPenalty:
     reference: ReferenceUncertainty | None = None
     truncate_kappa: float | None = None
     max_penalty_ratio: float = MAX_PENALTY_RATIO
+    reward_scale: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_penalty_ratio) and self.max_penalty_ratio > 0):
             raise ValueError(
                 f"UncertaintyPenalty: max_penalty_ratio must be finite and > 0, got {self.max_penalty_ratio}"
             )
-        if self.reference is None and (self.mode == "normalized" or self.truncate_kappa is not None):
+        if self.reference is None and (self.mode != "raw" or self.truncate_kappa is not None):
             raise ValueError("UncertaintyPenalty: a normalized penalty or truncation needs the reference u_ref")
+        if self.mode == "reward_scaled" and not (
+            self.reward_scale is not None and math.isfinite(self.reward_scale) and self.reward_scale > 0
+        ):
+            raise ValueError(
+                f"UncertaintyPenalty: a reward_scaled penalty needs a finite reward_scale > 0, got {self.reward_scale}"
+            )
         if self.reference is not None and self.reference.estimator != self.estimator:
             raise ValueError(
                 f"UncertaintyPenalty: u is {self.estimator!r} but u_ref is {self.reference.estimator!r}; "
@@ -78,11 +98,16 @@ class UncertaintyPenalty:
 
     @property
     def scale(self) -> float:
-        """The factor on u: ``lambda / u_ref`` (normalized) or ``lambda`` (raw)."""
-        if self.mode == "normalized":
-            assert self.reference is not None  # checked in __post_init__
-            return self.penalty_lambda / self.reference.value
-        return self.penalty_lambda
+        """The factor on u: ``lambda / u_ref`` (normalized), ``lambda * r_scale / u_ref`` (reward_scaled) or
+        ``lambda`` (raw)."""
+        if self.mode == "raw":
+            return self.penalty_lambda
+        assert self.reference is not None  # checked in __post_init__
+        factor = self.penalty_lambda / self.reference.value
+        if self.mode == "reward_scaled":
+            assert self.reward_scale is not None  # checked in __post_init__
+            factor *= self.reward_scale
+        return factor
 
     @property
     def truncation_threshold(self) -> float | None:
@@ -99,7 +124,8 @@ class UncertaintyPenalty:
 
     @property
     def max_penalty(self) -> float:
-        """The largest penalty of one step: ``scale * max_uncertainty`` (``lambda * max_penalty_ratio`` normalized)."""
+        """The largest penalty of one step: ``scale * max_uncertainty`` (``lambda * max_penalty_ratio`` normalized,
+        times r_scale reward-scaled)."""
         return 0.0 if self.penalty_lambda == 0 else self.scale * self.max_uncertainty
 
     def clipped(self, uncertainty_per_env: Tensor) -> Tensor:
@@ -119,7 +145,8 @@ class UncertaintyPenalty:
         return {
             "penalty_lambda": self.penalty_lambda,
             "mode": self.mode,
-            "formula": "lambda * u / u_ref" if self.mode == "normalized" else "lambda * u",
+            "formula": FORMULAS[self.mode],
+            "reward_scale": self.reward_scale,
             "estimator": self.estimator,
             "units": UNITS[self.estimator],
             "u_ref": None if self.reference is None else self.reference.value,
@@ -139,7 +166,7 @@ def resolve_penalty(
     Raises:
         ConfigError: If u_ref is needed and cannot be found (:func:`~worldmodel.reference.reference_uncertainty`).
     """
-    needs_reference = config.penalty == "normalized" or config.truncate_kappa is not None
+    needs_reference = config.penalty != "raw" or config.truncate_kappa is not None
     try:
         reference = reference_uncertainty(world_model, config.uncertainty, config.reference_step, windows)
     except ConfigError:
@@ -153,4 +180,29 @@ def resolve_penalty(
         reference,
         config.truncate_kappa,
         config.max_penalty_ratio,
+        reward_scale(windows) if config.penalty == "reward_scaled" else None,
     )
+
+
+def reward_scale(windows: WindowData | None) -> float:
+    """r_scale: the standard deviation of the simulator's per-step reward over the rows of ``windows``' segments
+    (the training split: the data the world model learned from), each segment's last row left out (it has no step).
+
+    Raises:
+        ConfigError: If there are no windows, or the dataset has no stored rewards (format 1), or too few steps.
+    """
+    hint = "re-collect (or import) a dataset with rewards, or set imagination.penalty=normalized"
+    if windows is None:
+        raise ConfigError(f"imagination.penalty=reward_scaled: needs the training data to measure r_scale; {hint}")
+    dataset = windows.dataset
+    if dataset.rewards is None:
+        raise ConfigError(f"{dataset.path}: imagination.penalty=reward_scaled needs stored rewards; {hint}")
+    starts = dataset.segment_starts[windows.segment_ids]
+    steps = dataset.segment_lengths[windows.segment_ids] - 1
+    rows = np.repeat(starts, steps) + (np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps))
+    if len(rows) < 2:
+        raise ConfigError(f"{dataset.path}: imagination.penalty=reward_scaled needs at least 2 steps; {hint}")
+    value = float(np.asarray(dataset.rewards[rows], dtype=np.float64).std())
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{dataset.path}: the per-step rewards have no spread (std {value}); {hint}")
+    return value

@@ -10,7 +10,7 @@ imagination:
   num_envs: 4096
   horizon: 160
   penalty_lambda: 1.0
-  penalty: normalized
+  penalty: reward_scaled   # lambda * r_scale * u / u_ref: lambda = 1 costs one std of the data's step reward at u_ref (RESULTS.md, claim 14)
   uncertainty: disagreement
   prediction: random_head
   termination: either
