@@ -7,7 +7,7 @@ Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what t
 - ``u_ratio``: mean u / u_ref along the imagined evaluation rollouts (dimensionless, 1 = the calibrated uncertainty);
 - ``behaviour_return``: the behaviour policy's own return from the evaluation's start states at the same horizon,
   from the dataset's recorded rewards (``behaviour.at_starts.return_at_starts``,
-  :func:`mopo.evaluate.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
+  :func:`mopo.behaviour.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
   reward per step times the horizon (``behaviour.best_return_at_horizon``); ``improvement`` = simulated - behaviour;
 - ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`).
 
@@ -174,11 +174,21 @@ def _gap_sentence(summary: list[dict[str, Any]]) -> str:
         if len(rows) < 2:
             parts.append(f"With one λ{where} there is no trend of the gap to judge ({numbers or 'no gap'}).")
             continue
-        rho = spearman(np.array([r["penalty_lambda"] for r in rows]), np.array([r["gap"][0] for r in rows]))
+        # The claim is about the size of the mismatch: a negative gap (pessimistic imagination) shrinks towards 0.
+        sizes = np.abs(np.array([r["gap"][0] for r in rows]))
+        rho = spearman(np.array([r["penalty_lambda"] for r in rows]), sizes)
         trend = "shrinks" if rho < 0 else "grows" if rho > 0 else "shows no monotone trend"
+        signs = np.sign([r["gap"][0] for r in rows])
+        side = (
+            " Imagination overestimates at every λ (gap > 0)."
+            if (signs > 0).all()
+            else " Imagination underestimates at every λ (gap < 0)."
+            if (signs < 0).all()
+            else ""
+        )
         parts.append(
-            f"The imagined-to-simulated gap{where} {trend} with λ (Spearman ρ = {rho:+.2f} over {len(rows)} λ "
-            f"values; mean gap {numbers})."
+            f"The size of the imagined-to-simulated gap |gap|{where} {trend} with λ (Spearman ρ = {rho:+.2f} over "
+            f"{len(rows)} λ values; mean gap {numbers}).{side}"
         )
     return " ".join(parts)
 
@@ -232,9 +242,10 @@ def _regret_sentence(summary: list[dict[str, Any]]) -> str:
 
 
 def verdict(summary: list[dict[str, Any]]) -> str:
-    """One paragraph from :func:`summarize`'s rows: whether the gap shrinks with λ (Spearman sign over λ of the mean
-    gap, with the numbers), whether any λ's offline policy beats the behaviour policy by more than the seeds' std,
-    the offline λ pick beside the simulator's, and the cost of offline checkpoint selection."""
+    """One paragraph from :func:`summarize`'s rows: whether the gap's size shrinks with λ (Spearman sign over λ of
+    the mean gap's absolute value, with the numbers and the gap's sign), whether any λ's offline policy beats the
+    behaviour policy by more than the seeds' std, the offline λ pick beside the simulator's, and the cost of
+    offline checkpoint selection."""
     parts = [_gap_sentence(summary), _behaviour_sentence(summary), _pick_sentence(summary), _regret_sentence(summary)]
     return " ".join(part for part in parts if part)
 

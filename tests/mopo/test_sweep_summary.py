@@ -67,17 +67,25 @@ def test_verdict_shrinking_gap_and_a_policy_that_beats_the_behaviour() -> None:
     ]
     cells[3]["simulated_return"] = 16.0  # λ=1: improvement 5 ± 1 over the behaviour's 10
     text = sweep_decision(cells)["verdict"]
-    assert "gap shrinks with λ (Spearman ρ = -1.00 over 2 λ values" in text
+    assert "|gap| shrinks with λ (Spearman ρ = -1.00 over 2 λ values" in text
+    assert "Imagination overestimates at every λ (gap > 0)." in text
     assert "λ=0: 9 ± 0" in text and "λ=1: 4 ± 0" in text
     assert "beats the behaviour policy by more than the seeds' std at λ=1 (+5 ± 1)." in text  # λ=0: -1, not listed
     assert "On this data pick λ=0" in text and "The simulator would have chosen λ=1" in text
     assert "mean regret of 1" in text
 
 
+def test_verdict_judges_the_size_of_a_negative_gap() -> None:
+    cells = [cell(lam, 0, gap, 1.0, 4.0) for lam, gap in ((0.0, -3.0), (1.0, -2.0), (5.0, -0.5))]
+    text = sweep_decision(cells)["verdict"]
+    assert "|gap| shrinks with λ (Spearman ρ = -1.00 over 3 λ values" in text  # -3 -> -0.5 is closer to sim
+    assert "Imagination underestimates at every λ (gap < 0)." in text
+
+
 def test_verdict_growing_gap_and_no_policy_better_than_the_behaviour() -> None:
     cells = [cell(lam, 0, gap, 1.0, 4.0) for lam, gap in ((0.0, 1.0), (1.0, 2.0), (5.0, 3.0))]
     text = sweep_decision(cells)["verdict"]
-    assert "gap grows with λ (Spearman ρ = +1.00 over 3 λ values" in text
+    assert "|gap| grows with λ (Spearman ρ = +1.00 over 3 λ values" in text
     assert "No λ's offline policy beats the behaviour policy by more than the seeds' std" in text
     assert "one seed" in text
     assert "On this data pick λ=5" in text  # equal offline criteria: the largest λ
