@@ -33,12 +33,14 @@ import torch
 
 from envs import make_task
 from envs.collect import CollectConfig, collect
-from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.data import Normalizer, WindowData, split_segments
+from worldmodel.data import WindowData, split_segments
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.flops import ModelFlops
 from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.normalizer import Normalizer
 
 
 def _sync(device: torch.device) -> None:

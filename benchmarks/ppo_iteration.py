@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mopo.train import MopoConfig, train_policy
+from mopo.mopo_config import MopoConfig
+from mopo.train import train_policy
 from worldmodel.config import load_config
 from worldmodel.metrics import read_jsonl
 

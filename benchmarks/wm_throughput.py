@@ -18,7 +18,8 @@ import torch
 
 from worldmodel.config import replace
 from worldmodel.flops import training_flops
-from worldmodel.model import ModelConfig, WorldModel, auxiliary_losses, gaussian_nll
+from worldmodel.losses import auxiliary_losses, gaussian_nll
+from worldmodel.model import ModelConfig, WorldModel
 
 VARIANTS = {
     "ensemble": ModelConfig(),

@@ -5,14 +5,9 @@ A MuJoCo port of Isaac Lab's ``Isaac-Velocity-Flat-Anymal-D-v0``: the robot is `
 joint position targets ``q* = q_default + 0.5 a`` tracked by a PD law with an 80 N m effort limit at every
 physics step. The batched simulator (:class:`~envs.batched_sim.BatchedVecEnv`) steps all envs in C.
 
-PD gains, kp = 300 N m/rad, kd = 6 N m s/rad (Isaac Lab uses a learned actuator net, ANYdrive 3 LSTM, which we
-cannot run; its PD alternatives, kp 40 kd 5 and legged_gym's kp 80 kd 2, were tried first). With this URDF's leg
-geometry the default pose needs about 35 N m at the knees and 28 N m at the HAA just to stand (the feet are 0.2 m
-outboard of the HAA axes and 0.25 m ahead of/behind the knees), so kp = 80 sags 0.35 rad at the knee and the robot
-sinks onto its thighs within 3 s of zero actions, and kp = 40 even sooner. kp = 300 holds the default pose within
-about 0.1 rad (base at 0.51 m after 5 s, only the feet touching: tests/envs/test_anymal.py); kd = 6 makes the knee
-(about 0.03 kg m^2) critically damped and the HFE about 0.4 of critical. The torque saturates at 80 N m for
-target errors above 0.27 rad, i.e. |a| > 0.53, as a real ANYdrive saturates.
+The robot, its PD gains, the state layout and the conversions between MuJoCo's qpos/qvel and the task state are
+in :mod:`envs.anymal_physics`; this module is the task: reward terms, termination, observation and the task
+context.
 
 Commands and per-env quantities that are not in the state (the command, the previous action, the feet air time)
 live in an :class:`AnymalContext` that the task creates, resets and advances from (action, contacts) alone, so
@@ -22,40 +17,16 @@ that the imagination can carry it exactly as the simulator does (see :class:`~en
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import gymnasium
-import mujoco
 import numpy as np
 import torch
 from torch import Tensor
 
-from envs.task import StateLayout, Task
-
-LEGS = ("LF", "RF", "LH", "RH")
-JOINT_NAMES = tuple(f"{leg}_{joint}" for leg in LEGS for joint in ("HAA", "HFE", "KFE"))
-"""The 12 joints in state and action order (Isaac Lab's ANYmal-D order is by leg as well)."""
-DEFAULT_JOINT_POS = np.array([0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8])
-"""Isaac Lab's ANYmal-D default pose: HAA 0, front HFE +0.4 / KFE -0.8, hind HFE -0.4 / KFE +0.8 (rad). With
-this URDF's axes (HFE and KFE axes all +y in the base frame) it puts the knees between the hips, the ANYmal
-X-configuration, with the feet below and slightly outboard of the hips."""
-CONTACT_NAMES = tuple(f"{leg}_THIGH" for leg in LEGS) + tuple(f"{leg}_FOOT" for leg in LEGS)
-"""The 8 contact flags: 4 thighs then 4 feet; a flag is 1 when the body's net contact force exceeds 1 N."""
-CONTACT_SLICES = {"thighs": slice(0, 4), "feet": slice(4, 8)}
-"""Named groups of :data:`CONTACT_NAMES`."""
-
-ANYMAL_LAYOUT = StateLayout.from_sizes(
-    {
-        "base_lin_vel": 3,
-        "base_ang_vel": 3,
-        "projected_gravity": 3,
-        "joint_pos": 12,
-        "joint_vel": 12,
-        "joint_torque": 12,
-    }
-)
+from envs.anymal_physics import ANYMAL_LAYOUT, CONTACT_SLICES, AnymalPhysics, model_file
+from envs.task import Task
 
 REWARD_WEIGHTS = {
     "track_lin_vel_xy_exp": 1.0,
@@ -150,12 +121,15 @@ class AnymalTask(Task):
     | 0-2   | base_lin_vel      | base linear velocity                                           | m/s   |
     | 3-5   | base_ang_vel      | base angular velocity                                          | rad/s |
     | 6-8   | projected_gravity | unit gravity direction, (0, 0, -1) when level                  | -     |
-    | 9-20  | joint_pos         | joint angles minus :data:`DEFAULT_JOINT_POS`, :data:`JOINT_NAMES` order | rad |
+    | 9-20  | joint_pos         | joint angles minus the default pose                            | rad   |
     | 21-32 | joint_vel         | joint velocities                                               | rad/s |
     | 33-44 | joint_torque      | PD torques applied in the last physics step                    | N m   |
 
+    Joints in :data:`~envs.anymal_physics.JOINT_NAMES` order, default pose
+    :data:`~envs.anymal_physics.DEFAULT_JOINT_POS`.
     Action (A = 12): joint position offsets, target = default + 0.5 a, clipped to [-3, 3].
-    Contacts (C = 8): :data:`CONTACT_NAMES`. Termination: base contact (net force > 1 N) in the simulator.
+    Contacts (C = 8): :data:`~envs.anymal_physics.CONTACT_NAMES`. Termination: base contact (net force > 1 N) in
+    the simulator.
     Policy observation (O = 48): base lin vel, base ang vel, projected gravity, command (3), joint pos rel.,
     joint vel, previous action (no observation noise). Commands: uniform in [-1, 1]^3 (vx, vy, wz), resampled
     every 10 s; 2 % of the draws are zero (standing). Episodes: 20 s = 1000 steps of dt = 0.02 s.
@@ -184,20 +158,8 @@ class AnymalTask(Task):
     """Radians of base tilt beyond which :meth:`terminated` calls a state terminal (the state-only proxy)."""
 
     def __init__(self) -> None:
-        path = resources.files("envs") / "assets" / "anymal_d.xml"
-        self.model = mujoco.MjModel.from_xml_path(str(path))
-        model = self.model
-        self.joint_ids = np.array([model.joint(name).qposadr[0] for name in JOINT_NAMES])
-        if not np.array_equal(self.joint_ids, np.arange(7, 19)):
-            raise AssertionError(
-                f"anymal_d.xml joints are not in JOINT_NAMES order after the free joint: {self.joint_ids}"
-            )
-        adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
-        self._torque_adr = np.array([adr[f"{name}_torque"] for name in JOINT_NAMES])
-        self._contact_adr = np.array([adr[f"{name}_contact"] for name in CONTACT_NAMES])
-        self._base_contact_adr = adr["base_contact"]
-        self._foot_geoms = np.array([model.geom(f"{leg}_FOOT_sphere1").id for leg in LEGS])
-        self._scratch = mujoco.MjData(model)
+        self.physics = AnymalPhysics(self.action_scale, self.contact_threshold)
+        self.model = self.physics.model
 
     # ------------------------------------------------------------------------------------------------------
     # Task API (torch, batched; shared by the simulator and the imagination)
@@ -364,7 +326,7 @@ class AnymalTask(Task):
 
     def render_model_file(self) -> Path:
         """``envs/assets/anymal_d.xml``, the robot :meth:`render_pose` poses."""
-        return Path(str(resources.files("envs") / "assets" / "anymal_d.xml"))
+        return model_file()
 
     def render_pose(self, states: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """qpos (N, 19) of raw states (N, 45): base at x = y = 0, roll and pitch from the projected gravity with yaw
@@ -373,116 +335,32 @@ class AnymalTask(Task):
         floor."""
         states = np.asarray(states, dtype=np.float64)
         reference = states if reference is None else np.asarray(reference, dtype=np.float64)
-        roll, pitch = roll_pitch_from_gravity(states[:, self.layout.projected_gravity])
-        qpos = np.zeros((len(states), self.model.nq))
-        qpos[:, 2] = self.physics_from_states(reference)[0][:, 2]
-        qpos[:, 3:7] = quaternion_from_roll_pitch(roll, pitch)
-        qpos[:, 7:19] = DEFAULT_JOINT_POS + states[:, self.layout.joint_pos]
-        return qpos
+        return self.physics.render_qpos(states, reference)
 
     # ------------------------------------------------------------------------------------------------------
     # Physics side (NumPy, batched over N; used by envs.batched_sim)
     # ------------------------------------------------------------------------------------------------------
 
     def physics_control(self, actions: np.ndarray) -> np.ndarray:
-        """Position targets (N, 12) of the actuators for actions (N, 12)."""
-        return DEFAULT_JOINT_POS + self.action_scale * actions
+        """Position targets (N, 12) of the actuators for actions (N, 12) (:meth:`AnymalPhysics.control`)."""
+        return self.physics.control(actions)
 
     def physics_states(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
-        """Task states (N, 45) from qpos (N, 19), qvel (N, 18) and the last physics step's sensors (N, S)."""
-        rotation = quat_to_matrix(qpos[:, 3:7])  # body -> world
-        to_base = np.swapaxes(rotation, 1, 2)
-        lin_vel = np.einsum("nij,nj->ni", to_base, qvel[:, 0:3])
-        gravity = -to_base[:, :, 2]
-        joint_pos = qpos[:, 7:19] - DEFAULT_JOINT_POS
-        torques = sensordata[:, self._torque_adr]
-        return np.concatenate([lin_vel, qvel[:, 3:6], gravity, joint_pos, qvel[:, 6:18], torques], axis=1)
+        """Task states (N, 45) from qpos (N, 19), qvel (N, 18) and sensors (N, S) (:meth:`AnymalPhysics.states`)."""
+        return self.physics.states(qpos, qvel, sensordata)
 
     def physics_contacts(self, sensordata: np.ndarray) -> np.ndarray:
-        """Contact flags (N, 8) float {0, 1}: net contact force of each body above 1 N."""
-        forces = sensordata[:, self._contact_adr[:, None] + np.arange(3)]
-        return (np.linalg.norm(forces, axis=-1) > self.contact_threshold).astype(np.float64)
+        """Contact flags (N, 8) float {0, 1} of sensors (N, S) (:meth:`AnymalPhysics.contacts`)."""
+        return self.physics.contacts(sensordata)
 
     def physics_base_contact(self, sensordata: np.ndarray) -> np.ndarray:
-        """Whether the base touches anything with more than 1 N. (N, S) -> bool (N,)."""
-        force = sensordata[:, self._base_contact_adr + np.arange(3)]
-        return np.linalg.norm(force, axis=-1) > self.contact_threshold
+        """Whether the base touches anything. (N, S) -> bool (N,) (:meth:`AnymalPhysics.base_contact`)."""
+        return self.physics.base_contact(sensordata)
 
     def physics_reset(self, rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """Isaac Lab's reset events for ``count`` envs (class docstring). Returns qpos (M, 19), qvel (M, 18)."""
-        yaw = rng.uniform(-np.pi, np.pi, count)
-        qpos = np.zeros((count, self.model.nq))
-        qpos[:, 3], qpos[:, 6] = np.cos(yaw / 2), np.sin(yaw / 2)
-        qpos[:, 7:19] = DEFAULT_JOINT_POS * rng.uniform(0.5, 1.5, (count, 12))
-        qvel = np.zeros((count, self.model.nv))
-        qvel[:, 0:6] = rng.uniform(-0.5, 0.5, (count, 6))
-        qpos[:, 2] = self._standing_height(qpos)
-        return qpos, qvel
+        """Isaac Lab's reset events for ``count`` envs: qpos (M, 19), qvel (M, 18) (:meth:`AnymalPhysics.reset`)."""
+        return self.physics.reset(rng, count)
 
     def physics_from_states(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """qpos (N, 19), qvel (N, 18) that reproduce task states (N, 45) (see :meth:`set_state`)."""
-        layout = self.layout
-        up = -states[:, layout.projected_gravity]
-        norm = np.linalg.norm(up, axis=1, keepdims=True)
-        up = np.where(norm > 1e-9, up / np.maximum(norm, 1e-9), np.array([0.0, 0.0, 1.0]))  # no gravity: level
-        axis = np.cross(up, np.array([0.0, 0.0, 1.0]))  # rotation taking the body's "up" onto the world z
-        sin, cos = np.linalg.norm(axis, axis=1), up[:, 2]
-        angle = np.arctan2(sin, cos)
-        unit = np.where(sin[:, None] > 1e-12, axis / np.maximum(sin, 1e-12)[:, None], np.array([1.0, 0.0, 0.0]))
-        qpos = np.zeros((len(states), self.model.nq))
-        qpos[:, 3] = np.cos(angle / 2)
-        qpos[:, 4:7] = unit * np.sin(angle / 2)[:, None]
-        qpos[:, 7:19] = states[:, layout.joint_pos] + DEFAULT_JOINT_POS
-        rotation = quat_to_matrix(qpos[:, 3:7])
-        qvel = np.zeros((len(states), self.model.nv))
-        qvel[:, 0:3] = np.einsum("nij,nj->ni", rotation, states[:, layout.base_lin_vel])
-        qvel[:, 3:6] = states[:, layout.base_ang_vel]
-        qvel[:, 6:18] = states[:, layout.joint_vel]
-        qpos[:, 2] = self._standing_height(qpos)
-        return qpos, qvel
-
-    def _standing_height(self, qpos: np.ndarray) -> np.ndarray:
-        """Base heights (M,) at which the lowest foot sphere of each pose (M, 19) just touches the floor."""
-        data, heights = self._scratch, np.empty(len(qpos))
-        radius = self.model.geom_size[self._foot_geoms, 0]
-        for i, q in enumerate(qpos):
-            data.qpos[:] = q
-            data.qpos[2] = 0.0
-            mujoco.mj_kinematics(self.model, data)
-            heights[i] = -np.min(data.geom_xpos[self._foot_geoms, 2] - radius)
-        return heights
-
-
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in MuJoCo's (w, x, y, z) order."""
-    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=1,
-    )
-
-
-def roll_pitch_from_gravity(gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Roll and pitch (ZYX Euler, radians) of a base whose projected gravity is ``gravity`` (N, 3).
-
-    With ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body -> world) the task's projected gravity is ``R^T (0, 0, -1)`` =
-    ``(sin pitch, -cos pitch sin roll, -cos pitch cos roll)``, whatever the yaw. The vector is normalized first
-    (a predicted one is not unit length); pitch = asin(g_x), roll = atan2(-g_y, -g_z). Returns (N,), (N,).
-    """
-    gravity = np.asarray(gravity, dtype=np.float64)
-    norm = np.linalg.norm(gravity, axis=-1, keepdims=True)
-    unit = np.where(norm > 1e-9, gravity / np.maximum(norm, 1e-9), np.array([0.0, 0.0, -1.0]))
-    pitch = np.arcsin(np.clip(unit[:, 0], -1.0, 1.0))
-    roll = np.arctan2(-unit[:, 1], -unit[:, 2])
-    return roll, pitch
-
-
-def quaternion_from_roll_pitch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """MuJoCo (w, x, y, z) quaternions (N, 4) of ``Ry(pitch) Rx(roll)`` (yaw zero)."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    return np.stack([cr * cp, sr * cp, cr * sp, -sr * sp], axis=-1)
+        """qpos (N, 19), qvel (N, 18) that reproduce task states (N, 45) (:meth:`AnymalPhysics.from_states`)."""
+        return self.physics.from_states(states)

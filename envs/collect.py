@@ -3,14 +3,9 @@
 The paper's datasets (Sec. "Dataset") are the full training history of a PPO agent, from the first
 random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on the task's vectorized simulator
 (``task.make_vec_env``: :class:`~envs.vec_env.GymVecEnv` for Ant, :class:`~envs.batched_sim.BatchedVecEnv` for
-ANYmal) wrapped by :class:`RecordingVecEnv`, whose ``step`` hands each :class:`~envs.vec_env.Transition` to a
-:class:`SegmentRecorder`. Segments follow the dataset's conventions (worldmodel/dataset.py): L rows, the last action
-zero-padded, ``terminated`` set on the last row of a segment that ended by termination, the simulator's reward
-of every step, why the segment ended (:class:`~worldmodel.dataset.EndReason`), and for tasks with
-contacts one row of contact flags per state. A segment ends at
-termination, at the time-out, or when it reaches ``max_segment_length`` rows; a cut segment's last state
-is also the first row of the next one, so no transition is lost: the dataset holds exactly one
-transition per simulator step.
+ANYmal) wrapped by :class:`~envs.recording.RecordingVecEnv`, whose ``step`` hands each
+:class:`~envs.vec_env.Transition` to a :class:`~envs.recording.SegmentRecorder` (the dataset's segments, one
+transition per simulator step) and a :class:`~envs.recording.BehaviourLog` (``behaviour.jsonl``).
 
 Output folder ``out_dir``::
 
@@ -29,28 +24,29 @@ leaves the previous one whole; ``overwrite`` only allows the final swap to repla
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
-from tensordict import TensorDict
 
 from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
+from envs.recording import BehaviourLog, RecordingVecEnv, SegmentRecorder
 from envs.task import Task, make_task, task_names
-from envs.vec_env import Transition, VecEnvWrapper
+from envs.vec_env import Transition
 from worldmodel import staging
-from worldmodel.config import ConfigError, to_dict
-from worldmodel.dataset import DatasetMeta, DatasetWriter, EndReason
+from worldmodel.config import to_dict
+from worldmodel.dataset_format import DatasetMeta
+from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.errors import ConfigError
 from worldmodel.io import provenance, resolve_device, seed_everything
 from worldmodel.lock import FolderLock
 from worldmodel.metrics import JsonlWriter
+from worldmodel.ranges import bounded, check_ranges
 
 OUTPUTS = ("dataset", "behaviour.jsonl", "ppo_final.pt", "ppo")
 """The names in ``out_dir`` a collection writes, replaces and recovers."""
@@ -65,20 +61,20 @@ class CollectConfig:
 
     task: str = "ant"
     """Registered task name (``envs.task_names()``)."""
-    num_envs: int = 16
+    num_envs: int = bounded(16, low=1)
     """N, simulators stepped in parallel in one process (``task.make_vec_env``: a Python loop for Ant, a C loop on
     ``sim_threads`` threads for ANYmal)."""
-    sim_threads: int = 1
+    sim_threads: int = bounded(1, low=1)
     """Threads that step the simulators where the task's vectorized simulator supports it (ANYmal); >= 1."""
-    iterations: int = 100
+    iterations: int = bounded(100, low=1)
     """PPO iterations (rollout + update)."""
-    num_steps_per_env: int = 64
+    num_steps_per_env: int = bounded(64, low=1)
     """Rollout length per env per PPO iteration."""
-    seed: int = 0
+    seed: int = bounded(0, low=0)
     """Drives Python, NumPy, torch and the simulators (env i is seeded seed + i)."""
     device: str = "cpu"
     """Device of the PPO networks ("auto", "cpu", "cuda"); the simulators run on the CPU."""
-    max_segment_length: int = 1000
+    max_segment_length: int = bounded(1000, low=2)
     """Longest stored segment in rows (>= 2); longer episodes are cut into consecutive segments."""
     init_at_random_ep_len: bool = False
     """rsl-rl option: start the first episodes at random time steps (shorter first episodes)."""
@@ -86,7 +82,7 @@ class CollectConfig:
     """Output folder (dataset/, behaviour.jsonl, ppo_final.pt, ppo/)."""
     overwrite: bool = False
     """Replace an existing output folder's collection instead of refusing."""
-    torch_threads: int = 1
+    torch_threads: int = bounded(1, low=0)
     """CPU threads for torch (``torch.set_num_threads``) during the run; 0 keeps torch's default. One thread is
     fastest for these small networks (2 threads made the actor's forward pass ~10x slower on a 2-core VM)."""
     tensorboard: bool = True
@@ -99,25 +95,7 @@ class CollectConfig:
     """Value network."""
 
     def __post_init__(self) -> None:
-        positive = {
-            "num_envs": self.num_envs,
-            "iterations": self.iterations,
-            "num_steps_per_env": self.num_steps_per_env,
-            "sim_threads": self.sim_threads,
-            "ppo.num_learning_epochs": self.ppo.num_learning_epochs,
-            "ppo.num_mini_batches": self.ppo.num_mini_batches,
-        }
-        for name, value in positive.items():
-            if value < 1:
-                raise ConfigError(f"CollectConfig.{name}: must be >= 1, got {value}")
-        if self.torch_threads < 0:
-            raise ConfigError(
-                f"CollectConfig.torch_threads: must be >= 0 (0 = torch default), got {self.torch_threads}"
-            )
-        if self.max_segment_length < 2:
-            raise ConfigError(
-                f"CollectConfig.max_segment_length: must be >= 2 rows (one transition), got {self.max_segment_length}"
-            )
+        check_ranges(self)
         if self.task not in task_names():
             raise ConfigError(f"CollectConfig.task: unknown task {self.task!r}; known tasks are {task_names()}")
         if self.num_envs * self.num_steps_per_env < self.ppo.num_mini_batches:
@@ -125,101 +103,11 @@ class CollectConfig:
                 f"CollectConfig: num_envs * num_steps_per_env = {self.num_envs * self.num_steps_per_env} is smaller "
                 f"than ppo.num_mini_batches = {self.ppo.num_mini_batches}; raise the rollout size"
             )
-        for name in ("ppo.learning_rate", "actor.init_std"):
-            value = self.ppo.learning_rate if name == "ppo.learning_rate" else self.actor.init_std
-            if not value > 0:
-                raise ConfigError(f"CollectConfig.{name}: must be > 0, got {value}")
-        if not 0 < self.ppo.gamma <= 1 or not 0 <= self.ppo.lam <= 1:
-            raise ConfigError(f"CollectConfig.ppo: need 0 < gamma <= 1 and 0 <= lam <= 1, got {self.ppo}")
-        if not self.actor.hidden_dims or not self.critic.hidden_dims:
-            raise ConfigError("CollectConfig: actor.hidden_dims and critic.hidden_dims need at least one layer")
 
     @property
     def total_transitions(self) -> int:
         """Transitions the run will record (one per simulator step)."""
         return self.iterations * self.num_envs * self.num_steps_per_env
-
-
-class SegmentRecorder:
-    """Cuts the per-env stream of transitions into segments and appends them to a ``DatasetWriter``.
-
-    Args:
-        writer: Destination (``append_segment(states, actions, terminated, contacts, rewards, end_reason)``).
-        task: The task (for dims and whether termination flags are stored).
-        num_envs: N.
-        max_segment_length: Longest segment in rows (>= 2).
-    """
-
-    def __init__(self, writer: DatasetWriter, task: Task, num_envs: int, max_segment_length: int) -> None:
-        self.writer = writer
-        self.task = task
-        self.max_segment_length = max_segment_length
-        self._states = np.zeros((num_envs, max_segment_length, task.state_dim), dtype=np.float32)
-        self._actions = np.zeros((num_envs, max_segment_length, task.action_dim), dtype=np.float32)
-        self._contacts = np.zeros((num_envs, max_segment_length, task.contact_dim), dtype=np.float32)
-        self._rewards = np.zeros((num_envs, max_segment_length), dtype=np.float64)
-        self._rows = np.zeros(num_envs, dtype=np.int64)
-        self.num_segments = 0
-        self.num_transitions = 0
-
-    def record(self, transition: Transition) -> None:
-        """Adds one vectorized step; closes the segments of envs whose episode ended or that hit the cap.
-
-        Raises:
-            ValueError: If the task has contacts and the transition carries none.
-        """
-        n = self._rows
-        envs = np.arange(len(n))
-        with_contacts = self.task.contact_dim > 0
-        if with_contacts and (transition.contacts is None or transition.next_contacts is None):
-            raise ValueError(f"task {self.task.name!r} has contacts but the simulator's transition carries none")
-        self._states[envs, n] = transition.states
-        self._actions[envs, n] = transition.actions
-        self._rewards[envs, n] = transition.rewards
-        if with_contacts:
-            self._contacts[envs, n] = transition.contacts
-        n += 1
-        self._states[envs, n] = transition.next_states
-        if with_contacts:
-            self._contacts[envs, n] = transition.next_contacts
-        self.num_transitions += len(n)
-        ended = transition.terminated | transition.truncated
-        full = n + 1 >= self.max_segment_length
-        for i in np.flatnonzero(ended | full):
-            if transition.terminated[i]:
-                reason = EndReason.TERMINATED
-            else:
-                reason = EndReason.TIME_OUT if transition.truncated[i] else EndReason.SEGMENT_CAP
-            self._emit(i, reason)
-            if ended[i]:
-                n[i] = 0
-            else:
-                self._states[i, 0] = self._states[i, n[i]]
-                self._contacts[i, 0] = self._contacts[i, n[i]]
-                n[i] = 0
-
-    def _emit(self, i: int, reason: EndReason) -> None:
-        length = int(self._rows[i]) + 1
-        flags = None
-        if self.task.has_termination:
-            flags = np.zeros(length, dtype=bool)
-            flags[-1] = reason == EndReason.TERMINATED
-        contacts = self._contacts[i, :length] if self.task.contact_dim > 0 else None
-        self.writer.append_segment(
-            self._states[i, :length],
-            self._actions[i, :length],
-            terminated=flags,
-            contacts=contacts,
-            rewards=self._rewards[i, :length],
-            end_reason=reason,
-        )
-        self.num_segments += 1
-
-    def close_open_segments(self) -> None:
-        """Writes every env's unfinished segment (``COLLECTION_END``) with at least one transition."""
-        for i in np.flatnonzero(self._rows >= 1):
-            self._emit(i, EndReason.COLLECTION_END)
-            self._rows[i] = 0
 
 
 @dataclass(frozen=True)
@@ -245,36 +133,6 @@ class CollectProgress:
 
 
 ProgressCallback = Callable[[CollectProgress], None]
-
-
-class RecordingVecEnv(VecEnvWrapper):
-    """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step``'s transition and its
-    ``extras["log"]`` also go to a recorder; each rollout end to a callback.
-
-    ``on_rollout_end()`` is called after every ``rollout_steps`` steps, i.e. after each PPO rollout (the
-    runner calls ``step`` exactly ``num_steps_per_env`` times per iteration).
-    """
-
-    def __init__(
-        self,
-        env: VecEnv,
-        record: Callable[[Transition, dict[str, torch.Tensor]], None],
-        rollout_steps: int,
-        on_rollout_end: Callable[[], None],
-    ) -> None:
-        super().__init__(env)
-        self._record = record
-        self._rollout_steps = rollout_steps
-        self._on_rollout_end = on_rollout_end
-        self._steps = 0
-
-    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        obs, rewards, dones, extras = self.env.step(actions)
-        self._record(extras["transition"], extras.get("log", {}))
-        self._steps += 1
-        if self._steps % self._rollout_steps == 0:
-            self._on_rollout_end()
-        return obs, rewards, dones, extras
 
 
 def collect(
@@ -324,7 +182,46 @@ def _collect_into(config: CollectConfig, out: Path, progress: ProgressCallback |
         torch.set_num_threads(config.torch_threads)
     device = resolve_device(config.device)
     task = make_task(config.task)
-    meta = DatasetMeta(
+    meta = _dataset_meta(task, config)
+    log_dir = out / "ppo" if config.tensorboard else None
+    start = time.perf_counter()
+    with (
+        DatasetWriter(out / "dataset", meta, flush_every=0) as writer,
+        contextlib.closing(JsonlWriter(out / "behaviour.jsonl")) as behaviour_file,
+    ):
+        recorder = SegmentRecorder(writer, task, config.num_envs, config.max_segment_length)
+        behaviour = BehaviourLog(behaviour_file, config.num_envs)
+        sim = task.make_vec_env(config.num_envs, seed=config.seed, device=device, num_threads=config.sim_threads)
+
+        def record(transition: Transition, log: dict[str, torch.Tensor]) -> None:
+            recorder.record(transition)
+            behaviour.record(transition, log)
+
+        def on_rollout_end() -> None:
+            writer.flush()
+            mean_return = behaviour.rollout_end(recorder.num_transitions, recorder.num_segments)
+            if progress is not None:
+                progress(_progress_report(config, behaviour.iteration, recorder, mean_return, start))
+
+        env = RecordingVecEnv(sim, record, config.num_steps_per_env, on_rollout_end)
+        runner = _train_ppo(env, config, log_dir, str(device))
+        recorder.close_open_segments()
+        runner.save(str(out / "ppo_final.pt"), infos={"collect_config": to_dict(config)})
+        sim.close()
+    wall = time.perf_counter() - start
+    return {
+        "transitions": recorder.num_transitions,
+        "segments": recorder.num_segments,
+        "iterations": config.iterations,
+        "wall_s": wall,
+        "transitions_per_second": recorder.num_transitions / wall,
+        "final_mean_return": behaviour.last_return,
+    }
+
+
+def _dataset_meta(task: Task, config: CollectConfig) -> DatasetMeta:
+    """The metadata of the collected dataset: the task's dims and layout, rewards and end reasons, provenance."""
+    return DatasetMeta(
         task=task.name,
         state_dim=task.state_dim,
         action_dim=task.action_dim,
@@ -335,86 +232,31 @@ def _collect_into(config: CollectConfig, out: Path, progress: ProgressCallback |
         has_end_reasons=True,
         provenance=provenance(to_dict(config), seed=config.seed),
     )
-    log_dir = out / "ppo" if config.tensorboard else None
-    start = time.perf_counter()
-    state: dict[str, Any] = {"iteration": 0, "last_return": math.nan}
-    with (
-        DatasetWriter(out / "dataset", meta, flush_every=0) as writer,
-        contextlib.closing(JsonlWriter(out / "behaviour.jsonl")) as behaviour,
-    ):
-        recorder = SegmentRecorder(writer, task, config.num_envs, config.max_segment_length)
-        sim = task.make_vec_env(config.num_envs, seed=config.seed, device=device, num_threads=config.sim_threads)
-        episode_return = np.zeros(config.num_envs)
-        rollout_returns: list[np.ndarray] = []
-        rollout_rewards: list[float] = []
-        rollout_terms: dict[str, list[float]] = {}
 
-        def record(transition: Transition, log: dict[str, torch.Tensor]) -> None:
-            recorder.record(transition)
-            rollout_rewards.append(float(transition.rewards.mean()))
-            for key, value in log.items():
-                if key.startswith("/reward/"):
-                    rollout_terms.setdefault(key[1:], []).append(float(value))
-            episode_return[:] += transition.rewards
-            ended = transition.terminated | transition.truncated
-            if ended.any():
-                rollout_returns.append(episode_return[ended].copy())
-                episode_return[ended] = 0.0
 
-        def on_rollout_end() -> None:
-            writer.flush()
-            state["iteration"] += 1
-            ended = np.concatenate(rollout_returns) if rollout_returns else np.zeros(0)
-            mean_return = float(ended.mean()) if len(ended) else math.nan
-            if len(ended):
-                state["last_return"] = mean_return
-            behaviour.write(
-                state["iteration"] - 1,
-                {
-                    "mean_return": mean_return,
-                    "episodes": float(len(ended)),
-                    "mean_step_reward": float(np.mean(rollout_rewards)),
-                    "transitions": float(recorder.num_transitions),
-                    "segments": float(recorder.num_segments),
-                    **{key: float(np.mean(values)) for key, values in rollout_terms.items()},
-                },
-            )
-            rollout_returns.clear()
-            rollout_rewards.clear()
-            rollout_terms.clear()
-            if progress is not None:
-                elapsed = time.perf_counter() - start
-                rate = recorder.num_transitions / max(elapsed, 1e-9)
-                progress(
-                    CollectProgress(
-                        iteration=state["iteration"],
-                        iterations=config.iterations,
-                        transitions=recorder.num_transitions,
-                        segments=recorder.num_segments,
-                        mean_return=mean_return,
-                        transitions_per_second=rate,
-                        elapsed_s=elapsed,
-                        eta_s=(config.total_transitions - recorder.num_transitions) / max(rate, 1e-9),
-                    )
-                )
+def _train_ppo(env: VecEnv, config: CollectConfig, log_dir: Path | None, device: str) -> OnPolicyRunner:
+    """Builds rsl-rl's ``OnPolicyRunner`` on ``env`` and trains it for ``config.iterations``; rsl-rl's console
+    output goes to ``log_dir/rsl_rl.log`` (discarded without a ``log_dir``)."""
+    with rsl_rl_console(log_dir / "rsl_rl.log" if log_dir else None):
+        runner = OnPolicyRunner(env, runner_config(config), log_dir=str(log_dir) if log_dir else None, device=device)
+        runner.learn(config.iterations, init_at_random_ep_len=config.init_at_random_ep_len)
+    return runner
 
-        env = RecordingVecEnv(sim, record, config.num_steps_per_env, on_rollout_end)
-        console = rsl_rl_console(log_dir / "rsl_rl.log" if log_dir else None)
-        with console:
-            runner = OnPolicyRunner(
-                env, runner_config(config), log_dir=str(log_dir) if log_dir else None, device=str(device)
-            )
-            runner.learn(config.iterations, init_at_random_ep_len=config.init_at_random_ep_len)
-        recorder.close_open_segments()
-        checkpoint = out / "ppo_final.pt"
-        runner.save(str(checkpoint), infos={"collect_config": to_dict(config)})
-        sim.close()
-    wall = time.perf_counter() - start
-    return {
-        "transitions": recorder.num_transitions,
-        "segments": recorder.num_segments,
-        "iterations": config.iterations,
-        "wall_s": wall,
-        "transitions_per_second": recorder.num_transitions / wall,
-        "final_mean_return": state["last_return"],
-    }
+
+def _progress_report(
+    config: CollectConfig, iteration: int, recorder: SegmentRecorder, mean_return: float, start: float
+) -> CollectProgress:
+    """The :class:`CollectProgress` after rollout ``iteration`` (1-based) of a collection started at ``start``
+    (``time.perf_counter()``)."""
+    elapsed = time.perf_counter() - start
+    rate = recorder.num_transitions / max(elapsed, 1e-9)
+    return CollectProgress(
+        iteration=iteration,
+        iterations=config.iterations,
+        transitions=recorder.num_transitions,
+        segments=recorder.num_segments,
+        mean_return=mean_return,
+        transitions_per_second=rate,
+        elapsed_s=elapsed,
+        eta_s=(config.total_transitions - recorder.num_transitions) / max(rate, 1e-9),
+    )

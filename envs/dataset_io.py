@@ -17,8 +17,10 @@ import gymnasium
 import numpy as np
 
 from envs.task import make_task, task_names
-from worldmodel.config import ConfigError, to_dict
-from worldmodel.dataset import DatasetError, DatasetMeta, TrajectoryDataset
+from worldmodel.config import to_dict
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError, DatasetMeta
+from worldmodel.errors import ConfigError
 from worldmodel.interchange import from_d4rl, load_d4rl, read_segments, save_d4rl, to_d4rl, write_segments
 from worldmodel.io import provenance
 from worldmodel.minari_io import read_minari, write_minari

@@ -12,11 +12,12 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Protocol
 
-from worldmodel.config import ConfigError, check_number, to_dict
+from worldmodel.config import to_dict
+from worldmodel.ranges import bounded, check_ranges
 
 Activation = Literal["elu", "selu", "relu", "lrelu", "tanh", "gelu", "swish", "mish"]
 
@@ -28,69 +29,60 @@ class PPOConfig:
     RENAMED: ClassVar[dict[str, str]] = {"schedule": "learning_rate_schedule"}
     """Old keys refused with a hint and mapped in saved configs (:mod:`worldmodel.config`)."""
 
-    num_learning_epochs: int = 5
+    num_learning_epochs: int = bounded(5, low=1)
     """Passes over each rollout per update."""
-    num_mini_batches: int = 4
+    num_mini_batches: int = bounded(4, low=1)
     """Mini-batches per pass; the batch is num_envs * num_steps_per_env transitions."""
-    clip_param: float = 0.2
+    clip_param: float = bounded(0.2, low=0, open_low=True)
     """PPO ratio clip."""
-    gamma: float = 0.99
+    gamma: float = bounded(0.99, 0, 1, open_low=True)
     """Discount."""
-    lam: float = 0.95
+    lam: float = bounded(0.95, 0, 1, open_low=True)
     """GAE lambda."""
-    value_loss_coef: float = 1.0
+    value_loss_coef: float = bounded(1.0, low=0)
     """Weight of the value loss."""
-    entropy_coef: float = 0.0
+    entropy_coef: float = bounded(0.0, low=0)
     """Weight of the entropy bonus."""
-    learning_rate: float = 3e-4
+    learning_rate: float = bounded(3e-4, low=0, open_low=True)
     """Initial Adam learning rate (adapted when learning_rate_schedule is adaptive)."""
-    max_grad_norm: float = 1.0
-    """Gradient-norm clip."""
+    max_grad_norm: float = bounded(1.0, low=0, open_low=True)
+    """Gradient-norm clip (> 0: a clip of 0 would zero every gradient)."""
     learning_rate_schedule: Literal["adaptive", "fixed"] = "adaptive"
     """adaptive: the learning rate is raised or lowered to keep the KL near desired_kl; fixed: constant (rsl-rl's
     ``schedule``; :func:`runner_config` maps it)."""
-    desired_kl: float = 0.01
+    desired_kl: float = bounded(0.01, low=0, open_low=True)
     """Target KL of the adaptive learning-rate schedule."""
     use_clipped_value_loss: bool = True
     """Clip the value update like the policy ratio."""
 
     def __post_init__(self) -> None:
-        for name in ("num_learning_epochs", "num_mini_batches"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"ppo.{name} must be an integer >= 1, got {getattr(self, name)}")
-        for name in ("clip_param", "learning_rate", "desired_kl"):
-            check_number(f"ppo.{name}", getattr(self, name), 0.0, open_low=True)
-        for name in ("gamma", "lam"):
-            check_number(f"ppo.{name}", getattr(self, name), 0.0, 1.0, open_low=True)
-        for name in ("value_loss_coef", "entropy_coef", "max_grad_norm"):
-            check_number(f"ppo.{name}", getattr(self, name), 0.0)
+        check_ranges(self, "ppo")
 
 
 @dataclass
 class ActorConfig:
     """Policy network (``rsl_rl.models.MLPModel`` with a Gaussian output)."""
 
-    hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 128])
+    hidden_dims: list[int] = bounded([256, 256, 128], low=1, nonempty=True)
     """Hidden layer widths."""
     activation: Activation = "elu"
     """Hidden activation."""
     obs_normalization: bool = True
     """Running z-score of the observations inside the model."""
-    init_std: float = 1.0
+    init_std: float = bounded(1.0, low=0, open_low=True)
     """Initial action standard deviation (state-independent, learned)."""
     std_type: Literal["scalar", "log"] = "scalar"
     """Parameterisation of the learned standard deviation."""
 
     def __post_init__(self) -> None:
-        check_hidden_dims("actor", self.hidden_dims)
-        check_number("actor.init_std", self.init_std, 0.0, open_low=True)
+        check_ranges(self, "actor")
 
 
 @dataclass
 class CriticConfig:
     """Value network (``rsl_rl.models.MLPModel``)."""
 
-    hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 128])
+    hidden_dims: list[int] = bounded([256, 256, 128], low=1, nonempty=True)
     """Hidden layer widths."""
     activation: Activation = "elu"
     """Hidden activation."""
@@ -98,13 +90,7 @@ class CriticConfig:
     """Running z-score of the observations inside the model."""
 
     def __post_init__(self) -> None:
-        check_hidden_dims("critic", self.hidden_dims)
-
-
-def check_hidden_dims(section: str, hidden_dims: list[int]) -> None:
-    """Refuses an empty network or a layer narrower than 1 (``[0]`` would build a network that cannot learn)."""
-    if not hidden_dims or any(width < 1 for width in hidden_dims):
-        raise ConfigError(f"{section}.hidden_dims must be a non-empty list of widths >= 1, got {hidden_dims}")
+        check_ranges(self, "critic")
 
 
 class PPORunConfig(Protocol):

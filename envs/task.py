@@ -28,6 +28,7 @@ import torch
 from rsl_rl.env import VecEnv
 
 from envs.vec_env import GymVecEnv
+from worldmodel.dataset_format import DatasetError, DatasetMeta
 
 
 @dataclass(frozen=True)
@@ -354,3 +355,23 @@ def describe_tasks() -> list[dict[str, Any]]:
             }
         )
     return rows
+
+
+def check_dataset_fits(task: Task | type[Task], meta: DatasetMeta, path: str | Path) -> None:
+    """Refuses a dataset that is not ``task``'s: its meta.json must name the task and have its state and action
+    dims (a dataset whose meta names a task it does not fit would otherwise train or fail deep inside).
+
+    Args:
+        task: The task the dataset is used for (a task class will do: the dims are class attributes).
+        meta: The dataset's metadata (``TrajectoryDataset.meta``).
+        path: The dataset folder, for the message.
+
+    Raises:
+        DatasetError: One line naming the dataset, the task and both sets of dimensions.
+    """
+    if (meta.task, meta.state_dim, meta.action_dim) != (task.name, task.state_dim, task.action_dim):
+        raise DatasetError(
+            f"dataset {path}: its meta.json says task {meta.task!r} with state_dim={meta.state_dim}, "
+            f"action_dim={meta.action_dim}, but task {task.name!r} has state_dim={task.state_dim}, "
+            f"action_dim={task.action_dim}; use a dataset of this task (or fix its meta.json)"
+        )

@@ -113,14 +113,15 @@ def make_env(args: Args) -> VectorEnv:
     mode = AutoresetMode(args.autoreset_mode)
     if args.env == "imagination":
         from mopo.gym_adapter import ImaginationVectorEnv
-        from mopo.imagination import ImaginationConfig, make_imagination_env
+        from mopo.imagination_config import ImaginationConfig
+        from mopo.imagination_factory import make_imagination_env
         from worldmodel.checkpoint import load_world_model
 
         if not args.world_model:
             raise SystemExit("--env imagination needs --world-model <run_dir> (a folder written by mopo train-wm)")
         config = ImaginationConfig(
             num_envs=args.num_envs,
-            horizon=args.horizon,
+            episode_length=args.horizon,
             history=args.history,
             penalty_lambda=args.penalty_lambda,
             seed=args.seed,

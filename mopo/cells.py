@@ -19,8 +19,8 @@ from typing import Any, Literal
 
 import torch
 
-from worldmodel.config import ConfigError, check_number
-from worldmodel.errors import name_some
+from worldmodel.errors import ConfigError, name_some
+from worldmodel.ranges import bounded, check_ranges
 
 Backend = Literal["local", "ray"]
 ProgressCallback = Callable[[dict[str, Any]], None]
@@ -43,14 +43,13 @@ class CellsConfig:
     """Ray cluster to connect to (``auto``: the one this node belongs to, or ``ray://<head>:10001``); None starts a
     Ray instance on this machine's cores for the command. The run folders must be on a filesystem every node
     shares, at the same path (relative paths are taken from this command's working directory)."""
-    cell_cpus: float = 1.0
+    cell_cpus: float = bounded(1.0, low=0, open_low=True)
     """CPUs Ray reserves for each cell; its torch threads are this, rounded down, at least 1 (ray backend only)."""
-    cell_gpus: float = 0.0
+    cell_gpus: float = bounded(0.0, low=0)
     """GPUs Ray reserves for each cell (0.5: two cells share one GPU); with 0 set ``device=cpu`` (ray backend only)."""
 
     def __post_init__(self) -> None:
-        check_number("cell_cpus", self.cell_cpus, 0, open_low=True)
-        check_number("cell_gpus", self.cell_gpus, 0)
+        check_ranges(self)
 
 
 @dataclass(frozen=True)

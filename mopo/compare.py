@@ -31,12 +31,16 @@ from mopo.cells import CellJob, CellsConfig, run_cells
 from mopo.compare_summary import markdown_table, summarize, verdict
 from mopo.variants import VariantSpec, as_variant
 from worldmodel.checkpoint import load_checkpoint, load_world_model
-from worldmodel.config import ConfigError, changed_keys, load_config, to_dict, upgrade
+from worldmodel.config import changed_keys, load_config, to_dict, upgrade
+from worldmodel.errors import ConfigError
 from worldmodel.evaluate import EvalConfig, evaluate_run
 from worldmodel.io import atomic_write_json, atomic_write_text, resolve_device
+from worldmodel.lock import FolderLock
 from worldmodel.metrics import read_jsonl
 from worldmodel.plots import Panel, plot_bands
-from worldmodel.trainer import RESUMABLE_CHANGES, TrainConfig, Trainer
+from worldmodel.ranges import bounded
+from worldmodel.train_config import RESUMABLE_CHANGES, TrainConfig
+from worldmodel.trainer import Trainer
 
 ProgressCallback = Callable[[dict[str, Any]], None]
 """Receives ``{"cell", "cells", "variant", "seed", "status"}``, merged with the trainer's own progress while a
@@ -51,17 +55,17 @@ class CompareConfig(CellsConfig):
     variants: list[VariantSpec] = field(default_factory=list)
     """The world-model variants (:data:`VariantSpec`); the first is the reference (fixed-32) every other one is
     measured against."""
-    seeds: int = 3
+    seeds: int = bounded(3, low=1)
     """Seeds 0 .. seeds-1 of every variant."""
     out: str = "runs/compare/ant_quick"
     """Folder of the cells and of compare.md, compare.csv, compare.json and the figures."""
     overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides applied to every variant (e.g. ``data.path=...``)."""
-    max_eval_windows: int = 1024
+    max_eval_windows: int = bounded(1024, low=0)
     """Validation windows of the final evaluation at each horizon (0 = all)."""
-    long_horizon: int = 160
+    long_horizon: int = bounded(160, low=0)
     """Open-loop steps of the long-horizon RMSE (the MOPO imagination depth; 0 skips it)."""
-    torch_threads: int = 0
+    torch_threads: int = bounded(0, low=0)
     """CPU threads for torch during evaluation and for variants whose own ``torch_threads`` is 0; 0 keeps torch's
     default."""
 
@@ -75,8 +79,6 @@ class CompareConfig(CellsConfig):
                 f"compare.variants: two variants share a file name or a name ({names}), which names their cells; "
                 "give one of them a name:"
             )
-        if self.seeds < 1 or self.max_eval_windows < 0 or self.long_horizon < 0 or self.torch_threads < 0:
-            raise ConfigError("compare: seeds must be >= 1 and max_eval_windows, long_horizon, torch_threads >= 0")
 
 
 @dataclass(frozen=True)
@@ -134,13 +136,15 @@ def compare_cells(
 ) -> dict[str, Any]:
     """Runs the given cells (the first variant is the reference; every variant needs each seed of the reference)
     on ``engine``'s backend (None: local) and writes compare.md, compare.csv, compare.json and the figures into
-    ``out``.
+    ``out``. ``out`` is locked while the cells run and the outputs are written (:class:`~worldmodel.lock.FolderLock`);
+    each cell's training locks its own run folder.
 
     Returns:
         ``{"cells": [...], "summary": [...], "table": str, "verdict": str, "files": {name: path}}``.
 
     Raises:
         ConfigError: If a variant lacks a seed of the reference.
+        FolderLockedError: If another process writes into ``out``.
     """
     reference = cells[0].variant
     seeds = {cell.variant: set() for cell in cells}
@@ -153,14 +157,19 @@ def compare_cells(
     jobs = [
         CellJob(str(cell.run_dir), {"variant": cell.variant, "seed": cell.seed}, (cell, settings)) for cell in cells
     ]
-    records = run_cells(jobs, run_cell, engine or CellsConfig(), progress)
+    with FolderLock(out, "compare"):
+        records = run_cells(jobs, run_cell, engine or CellsConfig(), progress)
+        return _write_outputs(records, reference, Path(out))
+
+
+def _write_outputs(records: list[dict[str, Any]], reference: str, out: Path) -> dict[str, Any]:
+    """Adds the reach columns to the records and writes compare.md, compare.csv, compare.json and the figures."""
     rows = {record["run_dir"]: load_rows(record["run_dir"], record["iteration"]) for record in records}
     targets = {r["seed"]: r["final_val_rmse"] for r in records if r["variant"] == reference}
     for record in records:
         record.update(reach(rows[record["run_dir"]], targets[record["seed"]]))
     summary = summarize(records)
     table, text = markdown_table(summary), verdict(summary)
-    out = Path(out)
     figures = write_figures(records, rows, out)
     files = {
         "md": atomic_write_text(out / "compare.md", f"{table}\n{text}\n"),
@@ -344,21 +353,64 @@ def write_figures(records: list[dict[str, Any]], rows: dict[str, list[dict]], ou
       the curve anchor@k reads its threshold from), with each adaptive variant's threshold.
     """
     run = {record["run_dir"]: rows[record["run_dir"]] for record in records}
-    val = "world_model/val_rmse_mean"
     horizon = records[0]["horizon"]
     rmse_label = f"validation RMSE, mean over {horizon} steps"
-    steps_curves = _curves(records, run, "world_model/cumulative_rollout_steps", val)
     compute = [
-        Panel("cumulative rollout steps", rmse_label, steps_curves),
-        Panel("training FLOPs", rmse_label, _curves(records, run, "world_model/cumulative_flops", val)),
+        Panel(
+            "cumulative rollout steps", rmse_label, _curves(records, run, "world_model/cumulative_rollout_steps", _VAL)
+        ),
+        Panel("training FLOPs", rmse_label, _curves(records, run, "world_model/cumulative_flops", _VAL)),
     ]
     budget = min(record["flops"] for record in records)
+    caption = (
+        f"Per-step validation RMSE at equal compute: each run at its first validation with at least "
+        f"{budget:.3g} training FLOPs (the smallest final FLOPs among the runs)"
+    )
+    schedule = [
+        Panel("iteration", "executed rollout length", _curves(records, run, "step", "world_model/rollout_length")),
+        Panel(
+            "iteration",
+            "validation epistemic u (mean over steps)",
+            _curves(records, run, "step", "world_model/val_epistemic_mean"),
+            log_y=True,
+        ),
+    ]
+    warm_caption = (
+        "Per-step u at the end of warm-up (median over the full-horizon warm-up iterations); "
+        "dotted: the adaptive threshold used"
+    )
+    return {
+        "rmse_vs_compute": plot_bands(compute, out / "compare_rmse_vs_compute.png"),
+        "step_rmse_equal_compute": plot_bands(
+            [_equal_compute_panel(records, run, budget, horizon)], out / "compare_step_rmse_equal_compute.png", caption
+        ),
+        "schedule": plot_bands(schedule, out / "compare_schedule.png"),
+        "warmup_uncertainty": plot_bands(
+            [_warmup_panel(records, run, horizon)], out / "compare_warmup_uncertainty.png", warm_caption
+        ),
+    }
+
+
+_VAL = "world_model/val_rmse_mean"
+
+
+def _equal_compute_panel(
+    records: list[dict[str, Any]], run: dict[str, list[dict]], budget: float, horizon: int
+) -> Panel:
+    """Per-step validation RMSE of each run at its first validation with at least ``budget`` training FLOPs."""
     steps = np.arange(1, horizon + 1)
 
     def at_budget(record: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
         rows = run[record["run_dir"]]
-        row = next((r for r in rows if r.get(val) is not None and r["world_model/cumulative_flops"] >= budget), None)
+        row = next((r for r in rows if r.get(_VAL) is not None and r["world_model/cumulative_flops"] >= budget), None)
         return None if row is None else (steps, np.array([row[f"world_model/val_rmse/step_{k:02d}"] for k in steps]))
+
+    return Panel("forecast step", "validation RMSE (z-scored)", _by_variant(records, at_budget))
+
+
+def _warmup_panel(records: list[dict[str, Any]], run: dict[str, list[dict]], horizon: int) -> Panel:
+    """Per-step u over the full-horizon warm-up (median over its iterations) with each adaptive threshold."""
+    steps = np.arange(1, horizon + 1)
 
     def warmup(record: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
         table = [
@@ -373,30 +425,6 @@ def write_figures(records: list[dict[str, Any]], rows: dict[str, list[dict]], ou
         for r in records
         if r["threshold"] is not None
     }
-    equal = Panel("forecast step", "validation RMSE (z-scored)", _by_variant(records, at_budget))
-    schedule = [
-        Panel("iteration", "executed rollout length", _curves(records, run, "step", "world_model/rollout_length")),
-        Panel(
-            "iteration",
-            "validation epistemic u (mean over steps)",
-            _curves(records, run, "step", "world_model/val_epistemic_mean"),
-            log_y=True,
-        ),
-    ]
-    warm = Panel(
+    return Panel(
         "forecast step", "epistemic u (train batches)", _by_variant(records, warmup), log_y=True, lines=thresholds
     )
-    caption = (
-        f"Per-step validation RMSE at equal compute: each run at its first validation with at least "
-        f"{budget:.3g} training FLOPs (the smallest final FLOPs among the runs)"
-    )
-    warm_caption = (
-        "Per-step u at the end of warm-up (median over the full-horizon warm-up iterations); "
-        "dotted: the adaptive threshold used"
-    )
-    return {
-        "rmse_vs_compute": plot_bands(compute, out / "compare_rmse_vs_compute.png"),
-        "step_rmse_equal_compute": plot_bands([equal], out / "compare_step_rmse_equal_compute.png", caption),
-        "schedule": plot_bands(schedule, out / "compare_schedule.png"),
-        "warmup_uncertainty": plot_bands([warm], out / "compare_warmup_uncertainty.png", warm_caption),
-    }

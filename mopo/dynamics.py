@@ -1,6 +1,6 @@
 """Dynamics backends: one small interface over "something that steps raw states", the simulator or a world model.
 
-The :class:`~mopo.evaluate.SimEvaluator` rolls a policy out on two backends from the same start histories and
+The :class:`~mopo.sim_evaluator.SimEvaluator` rolls a policy out on two backends from the same start histories and
 compares them. Everything that is not the dynamics (the policy observation, action clipping, the task reward, the
 bookkeeping of episode ends) lives in the evaluator and is shared by both sides, so a measured gap is model error.
 Running the evaluator with :class:`SimulatorBackend` on both sides is the oracle check: its gap is zero.
@@ -33,13 +33,16 @@ from torch import Tensor
 
 from envs.batched_sim import BatchedPhysicsTask, BatchedStepper
 from envs.stepping import GymStepper, TaskStepper
-from envs.task import Task
-from mopo.imagination import ImaginationConfig, ImaginationEnv
+from envs.task import Task, check_dataset_fits, task_class
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
 from mopo.starts import data_state_bounds
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError, from_dict, replace
-from worldmodel.data import Batch, DataConfig, Normalizer, WindowData, load_splits
+from worldmodel.config import from_dict, replace
+from worldmodel.data import Batch, DataConfig, WindowData, load_splits
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.errors import ConfigError
+from worldmodel.normalizer import Normalizer
 
 
 @dataclass
@@ -269,7 +272,8 @@ def load_imagination_data(
 
     Raises:
         ConfigError: If the world model's config has no data section.
-        DatasetError: If the dataset is missing or does not give both splits.
+        DatasetError: If the dataset is missing, is not of the world model's task (or dimensions), or does not give
+            both splits.
     """
     if "data" not in world_model.config:
         raise ConfigError(f"{world_model.path}: the training config has no data section; pass data_path")
@@ -277,5 +281,7 @@ def load_imagination_data(
     if data_path:
         data["path"] = str(data_path)
     data_config = from_dict(DataConfig, data, f"{world_model.path}: config.data")
+    meta = TrajectoryDataset.open(data_config.path, verify=False).meta
+    check_dataset_fits(task_class(world_model.meta.task), meta, data_config.path)
     dataset, _, train, val = load_splits(data_config, device, normalizer=world_model.normalizer)
     return ImaginationData(dataset, train, val, data_state_bounds(dataset, train.segment_ids))

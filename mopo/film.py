@@ -40,7 +40,7 @@ def configure_offscreen_gl() -> None:
 
 configure_offscreen_gl()
 
-from dataclasses import dataclass, field  # noqa: E402  (the GL choice above must precede the mujoco import)
+from dataclasses import dataclass  # noqa: E402  (the GL choice above must precede the mujoco import)
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -51,11 +51,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from envs.task import Task, make_task  # noqa: E402
-from mopo.dynamics import load_imagination_data  # noqa: E402
+from mopo.dynamics import ImaginationData, load_imagination_data  # noqa: E402
 from worldmodel.checkpoint import load_world_model  # noqa: E402
-from worldmodel.config import ConfigError, to_dict  # noqa: E402
+from worldmodel.config import to_dict  # noqa: E402
+from worldmodel.data import Batch  # noqa: E402
+from worldmodel.errors import ConfigError  # noqa: E402
 from worldmodel.evaluate import point_prediction  # noqa: E402
 from worldmodel.io import atomic_write, atomic_write_json, provenance, resolve_device  # noqa: E402
+from worldmodel.ranges import bounded, check_ranges  # noqa: E402
 from worldmodel.rollout import autoregressive_rollout  # noqa: E402
 
 LABEL_HEIGHT = 48
@@ -75,35 +78,31 @@ class FilmConfig:
     """The dataset folder, when it moved since world-model training; empty uses the recorded one."""
     out: str = ""
     """PNG strip; empty writes ``film.png`` in the world model's run folder. A JSON of the numbers goes beside it."""
-    horizons: list[int] = field(default_factory=lambda: [0, 8, 32, 96, 160])
+    horizons: list[int] = bounded([0, 8, 32, 96, 160], low=0, nonempty=True)
     """Forecast steps shown, in order (0 = the last history row); the span needs ``history + max`` rows."""
-    history: int = 32
+    history: int = bounded(32, low=1)
     """Teacher-forced rows before the open-loop rollout (the paper's 32)."""
-    seed: int = 0
+    seed: int = bounded(0, low=0)
     """Picks the validation span among those long enough."""
-    width: int = 320
+    width: int = bounded(320, low=1)
     """Pixels per frame, horizontally."""
-    height: int = 240
+    height: int = bounded(240, low=1)
     """Pixels per frame, vertically (the caption adds :data:`LABEL_HEIGHT`)."""
-    camera_distance: float = 2.6
+    camera_distance: float = bounded(2.6, low=0, open_low=True)
     """Free camera distance from the base (m)."""
-    camera_azimuth: float = 135.0
+    camera_azimuth: float = bounded(135.0)
     """Free camera azimuth (degrees)."""
-    camera_elevation: float = -15.0
+    camera_elevation: float = bounded(-15.0, -90, 90)
     """Free camera elevation (degrees)."""
     video: bool = False
     """Also write every step 0 .. max(horizons) as a GIF beside the PNG."""
-    fps: int = 25
+    fps: int = bounded(25, low=1)
     """Frames per second of the GIF."""
     device: str = "cpu"
     """Device of the world model's rollout."""
 
     def __post_init__(self) -> None:
-        if not self.horizons or any(h < 0 for h in self.horizons):
-            raise ConfigError(f"film.horizons: expected non-negative forecast steps, got {self.horizons}")
-        for name in ("history", "width", "height", "fps"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"film.{name}: expected a positive integer, got {getattr(self, name)}")
+        check_ranges(self)
 
 
 _PROBE = (
@@ -272,22 +271,10 @@ def make_film(config: FilmConfig) -> dict[str, Any]:
         raise ConfigError("film: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
     device = resolve_device(config.device)
     world_model = load_world_model(config.world_model, device)
-    task = make_task(world_model.meta.task)
-    try:
-        task.render_model_file()
-    except NotImplementedError as error:
-        raise ConfigError(f"film: {error}; film a world model of a task that can be posed, e.g. anymal") from error
+    task = _poseable_task(world_model.meta.task)
     data = load_imagination_data(world_model, device, config.data_path or None)
     steps = max(config.horizons)
-    starts = data.val.long_horizon_starts(config.history, max(steps, 1))
-    if starts.size == 0:
-        longest = int(data.dataset.segment_lengths[data.val.segment_ids].max())
-        raise ConfigError(
-            f"film: no validation segment of {data.dataset.path} has {config.history} + {steps} rows (the longest "
-            f"has {longest}); lower the largest horizon or collect longer segments"
-        )
-    start = int(np.random.default_rng(config.seed).choice(starts))
-    span = data.val.rows(np.array([start]), config.history + max(steps, 1))
+    start, span = _draw_span(config, data, steps)
     normalizer = world_model.normalizer
     truth = normalizer.denormalize_states(span.states[0]).cpu().double().numpy()  # (W, D)
     predicted = truth[config.history - 1 : config.history].repeat(steps + 1, axis=0)
@@ -319,12 +306,46 @@ def make_film(config: FilmConfig) -> dict[str, Any]:
         "units": "radians, RMSE over the 12 joint angles",
     }
     if config.video:
-        import imageio.v3 as iio
-
-        video = out.with_suffix(".gif")
-        atomic_write(video, lambda tmp: iio.imwrite(tmp, frames, extension=".gif", duration=1000 / config.fps))
-        summary["video"] = str(video)
+        summary["video"] = str(_write_gif(out.with_suffix(".gif"), frames, config.fps))
     summary["provenance"] = provenance(to_dict(config), seed=config.seed)
     json_path = atomic_write_json(out.with_suffix(".json"), summary)
     summary["json"] = str(json_path)
     return summary
+
+
+def _poseable_task(name: str) -> Task:
+    """The task ``name``, when it can be posed (``Task.render_model_file``).
+
+    Raises:
+        ConfigError: If the task cannot be posed.
+    """
+    task = make_task(name)
+    try:
+        task.render_model_file()
+    except NotImplementedError as error:
+        raise ConfigError(f"film: {error}; film a world model of a task that can be posed, e.g. anymal") from error
+    return task
+
+
+def _draw_span(config: FilmConfig, data: ImaginationData, steps: int) -> tuple[int, Batch]:
+    """A seeded validation span of ``history + steps`` rows (at least one step): its start row and its rows.
+
+    Raises:
+        ConfigError: If no validation segment is long enough.
+    """
+    starts = data.val.long_horizon_starts(config.history, max(steps, 1))
+    if starts.size == 0:
+        longest = int(data.dataset.segment_lengths[data.val.segment_ids].max())
+        raise ConfigError(
+            f"film: no validation segment of {data.dataset.path} has {config.history} + {steps} rows (the longest "
+            f"has {longest}); lower the largest horizon or collect longer segments"
+        )
+    start = int(np.random.default_rng(config.seed).choice(starts))
+    return start, data.val.rows(np.array([start]), config.history + max(steps, 1))
+
+
+def _write_gif(path: Path, frames: np.ndarray, fps: int) -> Path:
+    """Every frame (T, H, W, 3) as a GIF at ``fps`` (atomically)."""
+    import imageio.v3 as iio  # only for video=true
+
+    return atomic_write(path, lambda tmp: iio.imwrite(tmp, frames, extension=".gif", duration=1000 / fps))

@@ -13,30 +13,23 @@ is the last real state ``s_{H-1}``, and the policy's first action is applied by 
 predicts ``s_H``: the rollout's first forecast step, with the data action replaced by the policy's. Only the
 resetting envs are encoded (one batched ``encode``) and scattered into the full tensors with ``index_copy``.
 
-One step, for all N envs at once (:meth:`ImaginationEnv.step` runs these as named steps):
+One step, for all N envs at once (:meth:`ImaginationEnv.step` runs these as named steps; the rules of 2, 3, 5
+and 6 are :mod:`mopo.imagination_step`):
 
 1. predict: actions (non-finite -> 0, clipped to the task's action box) go z-scored into the model with its
    rollout state; the members' Gaussians (E, N, D) come back.
-2. select: the state the policy observes, per ``config.prediction``. With member streams every stream continues
-   from its own prediction and ``random_head`` observes the drawn member's stream, ``mean`` the mean over
-   streams, ``sample`` a sample of the drawn member's Gaussian, which then *is* that member's stream state (its
-   trajectory goes on from the sample; the other streams from their means). With one stream the observed state
-   is what the model is fed next (``random_head``: the drawn member's mean; ``mean``; ``sample``).
-3. guard: a non-finite observed state or u keeps the current state and terminates (``nonfinite``); a finite state
-   outside the data's range (per dim ``[min - m w, max + m w]``, ``w = max(max - min, std)``,
-   ``m = config.range_margin``) terminates (``out_of_range``). Either way the rejected prediction's u is not used:
-   u is set to the penalty's bound ``max_penalty_ratio * u_ref`` (leaving the data costs as much as the most
-   uncertain accepted step; 0 where there is no u_ref). Observed and stream states are clamped into that range, so
-   PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
+2. select: the state the policy observes, per ``config.prediction`` (``random_head``, ``mean``, ``sample``).
+3. guard: a non-finite or out-of-range prediction keeps the state finite and in the data's range, terminates, and
+   costs u at the penalty's bound, so PPO never sees NaN, Inf or an unbounded reward.
 4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step, the penalty
    bounded by ``lambda * max_penalty_ratio`` (``mopo/penalty.py``); contacts are ``sigmoid(mean over members of the
    contact logits) > 0.5``; then the context advances.
-5. terminate: ``task`` = ``task.terminated(s')``, ``learned`` = the termination head (mean logit > 0), ``either``.
-6. truncate: a time-out (``extras["time_outs"]``, PPO bootstraps it) at ``config.horizon`` steps, or at the first
-   step with ``u > kappa * u_ref`` (``config.truncate_kappa``).
+5. terminate: per ``config.termination`` (``task``, ``learned``, ``either``).
+6. truncate: a time-out (``extras["time_outs"]``, PPO bootstraps it) at ``config.episode_length`` steps, or at the
+   first step with ``u > kappa * u_ref`` (``config.truncate_kappa``).
 7. reset: done envs restart at once. Every ended episode is counted under exactly one cause, in this order of
    precedence: ``nonfinite_terminations``, ``out_of_range_terminations``, ``task_terminations``,
-   ``learned_terminations``, ``uncertainty_time_outs``, ``horizon_time_outs``.
+   ``learned_terminations``, ``uncertainty_time_outs``, ``horizon_time_outs`` (the ``episode_length`` time-out).
 
 Task context (``Task.initial_context``): per-env quantities the reward and observation need but the state lacks
 (ANYmal: command, previous action, feet air time), drawn from a generator seeded ``seed + CONTEXT_SEED_OFFSET``;
@@ -48,7 +41,6 @@ Host synchronisation: one device-to-host transfer per step, the indices of the e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -57,15 +49,23 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 from torch import Tensor
 
-from envs.task import Task, make_task
+from envs.task import Task
 from mopo.episodes import END_CAUSES, EpisodeBook
 from mopo.imagination_config import ImaginationConfig, check_compatible
+from mopo.imagination_step import (
+    GuardedStep,
+    StateGuard,
+    contacts_from_head,
+    select_state,
+    terminations,
+    truncations,
+)
 from mopo.penalty import UncertaintyPenalty, resolve_penalty
 from mopo.rollout_state import ModelRolloutState
 from mopo.starts import StartSampler, data_state_bounds
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError, from_dict, to_dict
-from worldmodel.data import Batch, DataConfig, WindowData, load_splits
+from worldmodel.config import to_dict
+from worldmodel.data import Batch, WindowData
 from worldmodel.io import resolve_device
 from worldmodel.model import Prediction
 from worldmodel.uncertainty import UNITS, uncertainty_per_sample
@@ -74,33 +74,6 @@ LOG_PREFIX = "/imagination/"
 CONTEXT_SEED_OFFSET = 7919
 """The context's generator is seeded ``seed + CONTEXT_SEED_OFFSET`` so its draws (commands) are a stream apart from
 the head draws seeded ``seed``."""
-
-
-def contacts_from_head(prediction: Prediction) -> Tensor | None:
-    """Contact flags (N, C) in {0, 1} (float32) from the contact logits (E, N, C): ``sigmoid(mean over members) >
-    0.5``; None for a model without a contact head."""
-    if prediction.contact_logits is None:
-        return None
-    return (prediction.contact_logits.mean(dim=0) > 0.0).to(torch.float32)
-
-
-@dataclass
-class GuardedStep:
-    """One step's next states after the guard (step 3 of the module docstring).
-
-    Attributes:
-        next_state: Raw observed next state, clamped into range. Shape: (N, D).
-        fed: Normalized member-stream states, clamped (E, N, D), or None with one stream.
-        uncertainty_per_env: u; the penalty's bound where the guard rejected the prediction. Shape: (N,).
-        finite: Observed state and u are finite. Shape: (N,) bool.
-        in_range: The observed state is inside the data's range. Shape: (N,) bool.
-    """
-
-    next_state: Tensor
-    fed: Tensor | None
-    uncertainty_per_env: Tensor
-    finite: Tensor
-    in_range: Tensor
 
 
 class ImaginationEnv(VecEnv):
@@ -144,19 +117,18 @@ class ImaginationEnv(VecEnv):
         self.model = world_model.model.to(self.device).eval()
         self.normalizer = world_model.normalizer.to(self.device)
         self.num_envs, self.num_actions = config.num_envs, task.action_dim
-        self.max_episode_length = config.horizon
+        self.max_episode_length = config.episode_length
         self.num_members = self.model.num_members
         self.penalty: UncertaintyPenalty = resolve_penalty(config, world_model, windows)
         bound = self.penalty.max_uncertainty
-        self._rejected_uncertainty = bound if math.isfinite(bound) else 0.0
+        rejected_uncertainty = bound if math.isfinite(bound) else 0.0
 
         self.action_low, self.action_high = task.action_bounds(self.device)
         if state_bounds is None:
             state_bounds = data_state_bounds(windows.dataset, windows.segment_ids)
-        low, high = (torch.as_tensor(b, dtype=torch.float32, device=self.device) for b in state_bounds)
-        width = torch.maximum(high - low, self.normalizer.state_std) * config.range_margin
-        self.state_low, self.state_high = low - width, high + width
-        self._fed_low, self._fed_high = (self.normalizer.normalize_states(b) for b in (self.state_low, self.state_high))
+        margin = config.range_margin
+        self.state_guard = StateGuard(self.normalizer, state_bounds, margin, rejected_uncertainty, self.device)
+        self.state_low, self.state_high = self.state_guard.state_low, self.state_guard.state_high
 
         self.starts = StartSampler(windows, config.history, config.seed)
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
@@ -199,7 +171,7 @@ class ImaginationEnv(VecEnv):
             observations ``{"policy": (N, O)}`` (after resets); rewards (N,) float32 = raw reward - penalty;
             dones (N,) int64 (terminated or timed out); extras:
 
-            - ``time_outs`` (N,) bool: timed out (horizon or uncertainty) and not terminated (PPO bootstraps);
+            - ``time_outs`` (N,) bool: timed out (episode length or uncertainty) and not terminated (PPO bootstraps);
             - ``terminated`` (N,) bool; ``end_cause`` (N,) int64: index into :data:`END_CAUSES`, -1 = not ended;
             - ``raw_reward``, ``penalty`` (N,): task reward, penalty(u);
             - ``uncertainty_per_env`` (N,): u of this step (units: ``describe()["penalty"]["units"]``);
@@ -217,85 +189,51 @@ class ImaginationEnv(VecEnv):
         Raises:
             ValueError: If ``actions`` is not (N, A).
         """
-        if tuple(actions.shape) != (self.num_envs, self.num_actions):
-            raise ValueError(
-                f"ImaginationEnv.step: actions must have shape ({self.num_envs}, {self.num_actions}), "
-                f"got {tuple(actions.shape)}"
-            )
-        state = self.state
-        action = torch.nan_to_num(actions.to(self.device, torch.float32), nan=0.0)
-        action = torch.clamp(action, self.action_low, self.action_high)
+        state, action = self.state, self._clip(actions)
         prediction, hidden = self._predict(state, action)
-        observed, fed = self._select(prediction)
-        guarded = self._guard(state, observed, fed, uncertainty_per_sample(prediction, self.config.uncertainty))
+        guarded = self._guard(state, prediction)
         contacts = contacts_from_head(prediction)
         raw_reward, penalty = self._reward(state, action, guarded, contacts)
-        terminated, causes = self._terminate(prediction, guarded)
+        terminated, causes = terminations(prediction, guarded, self.task, self.config.termination)
         time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated, causes)
         self.state = guarded.next_state
         self.rollout.commit(hidden, guarded.fed)
         step_counts = self.episodes.add_step(raw_reward, penalty, causes)
         dones = terminated | time_outs
         log = self._log(raw_reward, penalty, guarded.uncertainty_per_env, step_counts, time_outs)
-        ids = dones.nonzero().squeeze(-1)  # the step's one device-to-host synchronisation
-        log.update({f"{LOG_PREFIX}{name}": value for name, value in self.episodes.end(ids).items()})
-        final_observation = self.task.policy_observation(guarded.next_state, context=self.context)
-        if ids.numel():
-            self._reset_envs(ids, None)
-        extras = {
-            "time_outs": time_outs,
-            "terminated": terminated,
-            "end_cause": torch.where(causes.any(dim=0), causes.float().argmax(dim=0), -1),
-            "raw_reward": raw_reward,
-            "penalty": penalty,
-            "uncertainty_per_env": guarded.uncertainty_per_env,
-            "uncertainty": guarded.uncertainty_per_env,
-            "action": action,
-            "next_state": guarded.next_state,
-            "final_observation": final_observation,
-            "log": log,
-        }
-        if contacts is not None:
-            extras["contacts"] = contacts
+        extras = self._extras(action, guarded, contacts, raw_reward, penalty, terminated, time_outs, causes, log)
+        log.update(self._reset_done(dones))  # after the extras took the ended envs' terminal observations
         return self.get_observations(), raw_reward - penalty, dones.long(), extras
 
     # ------------------------------------------------------------------------------------------------------
     # the named steps
     # ------------------------------------------------------------------------------------------------------
 
+    def _clip(self, actions: Tensor) -> Tensor:
+        """The policy's actions (N, A) on the device, non-finite -> 0, clipped to the task's action box.
+
+        Raises:
+            ValueError: If ``actions`` is not (N, A).
+        """
+        if tuple(actions.shape) != (self.num_envs, self.num_actions):
+            raise ValueError(
+                f"ImaginationEnv.step: actions must have shape ({self.num_envs}, {self.num_actions}), "
+                f"got {tuple(actions.shape)}"
+            )
+        action = torch.nan_to_num(actions.to(self.device, torch.float32), nan=0.0)
+        return torch.clamp(action, self.action_low, self.action_high)
+
     def _predict(self, state: Tensor, action: Tensor) -> tuple[Prediction, Tensor]:
         """Members (E, N, D) of the next state and the new hidden state, from the model's rollout state."""
         observed = None if self.rollout.per_member else self.normalizer.normalize_states(state)
         return self.rollout.predict(observed, self.normalizer.normalize_actions(action))
 
-    def _select(self, prediction: Prediction) -> tuple[Tensor, Tensor | None]:
-        """The normalized observed next state (N, D) per ``config.prediction``, and the next member-stream states
-        (E, N, D) (None with one stream): see step 2 of the module docstring."""
-        mean, mode = prediction.mean, self.config.prediction
-        streams = mean if self.rollout.per_member else None
-        if mode == "mean":
-            return mean.mean(dim=0), streams
-        index = self.head.view(1, -1, 1).expand(1, -1, mean.shape[-1])
-        own = mean.gather(0, index).squeeze(0)
-        if mode == "random_head":
-            return own, streams
-        std = prediction.log_std.gather(0, index).squeeze(0).exp()
-        sample = own + std * torch.randn(own.shape, device=self.device, generator=self._generator)
-        return sample, None if streams is None else streams.scatter(0, index, sample.unsqueeze(0))
-
-    def _guard(self, state: Tensor, observed: Tensor, fed: Tensor | None, uncertainty: Tensor) -> GuardedStep:
-        """Non-finite -> current state; rejected (non-finite or out of range) -> u at the penalty's bound; clamps
-        observed and stream states into the data's range."""
-        next_state = self.normalizer.denormalize_states(observed)
-        finite = torch.isfinite(next_state).all(dim=-1) & torch.isfinite(uncertainty)
-        next_state = torch.where(finite.unsqueeze(-1), next_state, state)
-        in_range = ((next_state >= self.state_low) & (next_state <= self.state_high)).all(dim=-1)
-        rejected = torch.full_like(uncertainty, self._rejected_uncertainty)
-        uncertainty = torch.where(finite & in_range, uncertainty, rejected)
-        next_state = torch.clamp(next_state, self.state_low, self.state_high)
-        if fed is not None:
-            fed = torch.clamp(torch.where(finite.view(1, -1, 1), fed, self.rollout.fed), self._fed_low, self._fed_high)
-        return GuardedStep(next_state, fed, uncertainty, finite, in_range)
+    def _guard(self, state: Tensor, prediction: Prediction) -> GuardedStep:
+        """The observed next state per ``config.prediction`` and its u, through the guard (steps 2 and 3)."""
+        mode, per_member = self.config.prediction, self.rollout.per_member
+        observed, fed = select_state(prediction, mode, self.head, per_member, self._generator)
+        uncertainty = uncertainty_per_sample(prediction, self.config.uncertainty)
+        return self.state_guard(state, observed, fed, self.rollout.fed, uncertainty)
 
     def _reward(
         self, state: Tensor, action: Tensor, guarded: GuardedStep, contacts: Tensor | None
@@ -306,28 +244,41 @@ class ImaginationEnv(VecEnv):
         self.task.advance_context(self.context, action, contacts, self._context_generator)
         return raw_reward, self.penalty(guarded.uncertainty_per_env)
 
-    def _terminate(self, prediction: Prediction, guarded: GuardedStep) -> tuple[Tensor, Tensor]:
-        """terminated (N,) bool and the exclusive end causes (len(END_CAUSES), N) bool (time-outs still False)."""
-        no = torch.zeros_like(guarded.finite)
-        termination = self.config.termination
-        task_done = self.task.terminated(guarded.next_state) if termination != "learned" else no
-        learned_done = prediction.termination_logit.mean(dim=0) > 0.0 if termination != "task" else no
-        nonfinite = ~guarded.finite
-        out_of_range = guarded.finite & ~guarded.in_range
-        valid = guarded.finite & guarded.in_range
-        task_end, learned_end = task_done & valid, learned_done & valid & ~task_done
-        terminated = nonfinite | out_of_range | task_end | learned_end
-        return terminated, torch.stack([nonfinite, out_of_range, task_end, learned_end, no, no])
-
     def _truncate(self, uncertainty: Tensor, terminated: Tensor, causes: Tensor) -> tuple[Tensor, Tensor]:
-        """Time-outs (N,) bool: u above ``kappa * u_ref``, else the horizon; fills their rows of ``causes``."""
+        """Counts the step and returns the time-outs (N,) bool and the causes with their rows filled (step 6)."""
         self.episode_length_buf = self.episode_length_buf + 1
-        threshold = self.penalty.truncation_threshold
-        over = uncertainty > threshold if threshold is not None else torch.zeros_like(terminated)
-        uncertain = over & ~terminated
-        horizon = (self.episode_length_buf >= self.config.horizon) & ~terminated & ~over
-        causes = torch.cat([causes[:4], uncertain.unsqueeze(0), horizon.unsqueeze(0)])
-        return uncertain | horizon, causes
+        threshold, length = self.penalty.truncation_threshold, self.config.episode_length
+        return truncations(uncertainty, terminated, causes, self.episode_length_buf, length, threshold)
+
+    def _extras(
+        self,
+        action: Tensor,
+        guarded: GuardedStep,
+        contacts: Tensor | None,
+        raw_reward: Tensor,
+        penalty: Tensor,
+        terminated: Tensor,
+        time_outs: Tensor,
+        causes: Tensor,
+        log: dict[str, Tensor],
+    ) -> dict[str, Any]:
+        """The step's ``extras`` (:meth:`step`); call before the resets (``final_observation`` uses the context)."""
+        extras = {
+            "time_outs": time_outs,
+            "terminated": terminated,
+            "end_cause": torch.where(causes.any(dim=0), causes.float().argmax(dim=0), -1),
+            "raw_reward": raw_reward,
+            "penalty": penalty,
+            "uncertainty_per_env": guarded.uncertainty_per_env,
+            "uncertainty": guarded.uncertainty_per_env,
+            "action": action,
+            "next_state": guarded.next_state,
+            "final_observation": self.task.policy_observation(guarded.next_state, context=self.context),
+            "log": log,
+        }
+        if contacts is not None:
+            extras["contacts"] = contacts
+        return extras
 
     def _log(
         self, raw_reward: Tensor, penalty: Tensor, uncertainty: Tensor, step_counts: Tensor, time_outs: Tensor
@@ -384,6 +335,15 @@ class ImaginationEnv(VecEnv):
         """``count`` spans of ``history`` rows drawn uniformly from the start rows (normalized, on the device)."""
         return self.starts.sample(count)
 
+    def _reset_done(self, dones: Tensor) -> dict[str, Tensor]:
+        """Closes the episodes of the done envs (N,) bool and restarts those envs; returns the ended episodes' log
+        entries (``/imagination/episode_length`` ...)."""
+        ids = dones.nonzero().squeeze(-1)  # the step's one device-to-host synchronisation
+        ended = {f"{LOG_PREFIX}{name}": value for name, value in self.episodes.end(ids).items()}
+        if ids.numel():
+            self._reset_envs(ids, None)
+        return ended
+
     def _reset_envs(self, env_ids: Tensor, histories: Batch | None) -> None:
         """Warms the model on the K histories and scatters rollout state, state, head and counters into env_ids
         (K,); resets their context from the histories (``task.reset_context``)."""
@@ -437,33 +397,3 @@ class ImaginationEnv(VecEnv):
             "num_start_rows": int(self.starts.rows.size),
             "start_segments": len(self.windows.segment_ids),
         }
-
-
-def make_imagination_env(
-    config: ImaginationConfig, world_model: LoadedWorldModel, task: Task | None = None, data_path: str | None = None
-) -> ImaginationEnv:
-    """An :class:`ImaginationEnv` on the world model's own dataset and split (from its training config).
-
-    Start histories come from ``config.start_split``; the range check always uses the training split's states.
-
-    Args:
-        config: The imagined environment.
-        world_model: A loaded world model (``worldmodel.checkpoint.load_world_model``).
-        task: The task; None builds the one the model's dataset was collected on.
-        data_path: The dataset folder, when it moved since training; None uses the training config's.
-
-    Raises:
-        ConfigError: If the training config has no data section.
-        DatasetError: If the dataset is missing or does not give both splits.
-    """
-    if "data" not in world_model.config:
-        raise ConfigError(f"{world_model.path}: the training config has no data section; pass data_path")
-    data = dict(world_model.config["data"])
-    if data_path is not None:
-        data["path"] = str(data_path)
-    data_config = from_dict(DataConfig, data, f"{world_model.path}: config.data")
-    device = resolve_device(config.device)
-    dataset, _, train, val = load_splits(data_config, device, normalizer=world_model.normalizer)
-    bounds = data_state_bounds(dataset, train.segment_ids)
-    windows = train if config.start_split == "train" else val
-    return ImaginationEnv(config, world_model, task or make_task(world_model.meta.task), windows, bounds)

@@ -4,13 +4,13 @@ the check that a world model and a task fit them."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
-from typing import Literal, get_args, get_type_hints
+from typing import ClassVar, Literal, get_args, get_type_hints
 
 from envs.task import Task
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
+from worldmodel.ranges import bounded, check_ranges
 from worldmodel.uncertainty import Estimator
 
 MAX_PENALTY_RATIO = 100.0
@@ -27,14 +27,19 @@ PenaltyMode = Literal["normalized", "reward_scaled", "raw"]
 class ImaginationConfig:
     """The imagined environment (``imagination.*`` in the MOPO-PPO configs)."""
 
-    num_envs: int = 4096
+    RENAMED: ClassVar[dict[str, str]] = {"horizon": "episode_length"}
+    """Keys renamed since (``horizon`` read like the world model's rollout-truncation horizon); a config that still
+    uses one is refused with the new name (:func:`worldmodel.config.from_dict`), a saved one is upgraded."""
+
+    num_envs: int = bounded(4096, low=1)
     """N, imagined rollouts stepped in parallel on one device."""
-    horizon: int = 160
-    """Time-out of an imagined episode, in steps (``max_episode_length``)."""
-    history: int = 32
+    episode_length: int = bounded(160, low=1)
+    """Time-out of an imagined episode, in steps (rsl-rl's ``max_episode_length``; PPO bootstraps it). Not the
+    world model's rollout-truncation horizon (``truncation.*`` of ``mopo train-wm``)."""
+    history: int = bounded(32, low=2)
     """Rows of the real start span: the GRU is warmed on the first ``history - 1`` (state, action) pairs and the
     last state is the env's current state (``mopo/imagination.py``). At least 2."""
-    penalty_lambda: float = 1.0
+    penalty_lambda: float = bounded(1.0, low=0)
     """lambda of the penalized reward (>= 0; 0 = no penalty); see ``penalty``."""
     penalty: PenaltyMode = "normalized"
     """``normalized``: ``r - lambda * u / u_ref``, u_ref the world model's reference uncertainty
@@ -42,13 +47,13 @@ class ImaginationConfig:
     calibrated uncertainty; ``reward_scaled``: ``r - lambda * r_scale * u / u_ref``, r_scale the std of the data's
     per-step reward, so lambda = 1 costs one typical reward change per step at the calibrated uncertainty
     (:mod:`mopo.penalty` says why); ``raw``: ``r - lambda * u`` (lambda then carries the units of u)."""
-    reference_step: int = 2
+    reference_step: int = bounded(2, low=1)
     """Forecast step of u_ref when it is a validation or measured value (not a calibrated threshold T); 2 is the
     paper's anchor."""
-    max_penalty_ratio: float = MAX_PENALTY_RATIO
+    max_penalty_ratio: float = bounded(MAX_PENALTY_RATIO, low=0, open_low=True)
     """u enters the penalty clipped at ``max_penalty_ratio * u_ref`` (:mod:`mopo.penalty` says why 100), so PPO never
     sees an unbounded reward from a model whose predictions explode."""
-    truncate_kappa: float | None = None
+    truncate_kappa: float | None = bounded(None, low=0, open_low=True, none=True)
     """kappa: an imagined episode ends as a time-out (PPO bootstraps it) at the first step whose u exceeds
     ``kappa * u_ref``; None (default) never truncates on uncertainty."""
     uncertainty: UncertaintyKind = "disagreement"
@@ -60,12 +65,12 @@ class ImaginationConfig:
     termination: TerminationKind = "task"
     """``task``: the task's termination of the predicted state; ``learned``: the model's termination head
     (needs a model trained with one); ``either``: their OR."""
-    range_margin: float = 0.5
+    range_margin: float = bounded(0.5, low=0, finite=False)
     """m: a state dim leaves the data's range outside ``[min - m w, max + m w]``, ``w = max(max - min, std)`` of the
     training states (>= 0; ``inf`` disables the check)."""
     start_split: StartSplit = "train"
-    """Split whose segments give the start histories (used by :func:`mopo.imagination.make_imagination_env`)."""
-    seed: int = 0
+    """Split whose segments give the start histories (used by :func:`mopo.imagination_factory.make_imagination_env`)."""
+    seed: int = bounded(0, low=0)
     """Seeds the start-span draws (NumPy) and the head draws and samples (torch, on the device)."""
     device: str = "auto"
     """``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``; the world model is moved there."""
@@ -78,26 +83,7 @@ class ImaginationConfig:
                 raise ConfigError(
                     f"imagination.{f.name}: expected one of {allowed}, got {getattr(self, f.name)!r}; fix the config"
                 )
-        kappa = self.truncate_kappa
-        checks = [
-            (self.num_envs >= 1, f"num_envs must be >= 1, got {self.num_envs}"),
-            (self.horizon >= 1, f"horizon must be >= 1, got {self.horizon}"),
-            (self.history >= 2, f"history must be >= 2 (at least one warm-up pair), got {self.history}"),
-            (
-                math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0,
-                f"penalty_lambda: λ must be a finite number >= 0, got {self.penalty_lambda}",
-            ),
-            (self.reference_step >= 1, f"reference_step must be a forecast step >= 1, got {self.reference_step}"),
-            (kappa is None or kappa > 0, f"truncate_kappa must be > 0 or null (off), got {kappa}"),
-            (
-                math.isfinite(self.max_penalty_ratio) and self.max_penalty_ratio > 0,
-                f"max_penalty_ratio must be a finite number > 0, got {self.max_penalty_ratio}",
-            ),
-            (self.range_margin >= 0, f"range_margin must be >= 0 (inf disables), got {self.range_margin}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(f"imagination.{message}")
+        check_ranges(self, "imagination")
 
 
 def check_compatible(config: ImaginationConfig, world_model: LoadedWorldModel, task: Task) -> None:

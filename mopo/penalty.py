@@ -1,7 +1,7 @@
 """The uncertainty penalty of MOPO-PPO, ``lambda * u / u_ref`` (MOPO, Yu et al. 2020; RWM-U, Li et al. 2025).
 
 One home for the penalty: the imagination (``mopo/imagination.py``) subtracts it from every imagined reward and
-the evaluator (``mopo/evaluate.py``) from every imagined return, both through :meth:`UncertaintyPenalty.__call__`.
+the evaluator (``mopo/sim_evaluator.py``) from every imagined return, both through :meth:`UncertaintyPenalty.__call__`.
 
 - u (N,) is the per-env uncertainty of one imagined step, :func:`worldmodel.uncertainty.uncertainty_per_sample`
   of the model's own rollout state, so it is the quantity the trainer's truncation and calibration measure;
@@ -44,11 +44,10 @@ from torch import Tensor
 
 from mopo.imagination_config import MAX_PENALTY_RATIO, ImaginationConfig, PenaltyMode
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError
 from worldmodel.data import WindowData
+from worldmodel.errors import ConfigError
 from worldmodel.reference import ReferenceUncertainty, reference_uncertainty
 from worldmodel.uncertainty import UNITS, Estimator
-
 
 FORMULAS = {"normalized": "lambda * u / u_ref", "reward_scaled": "lambda * r_scale * u / u_ref", "raw": "lambda * u"}
 """The penalty of each mode, as every artifact that records lambda writes it."""

@@ -24,14 +24,20 @@ import yaml
 
 from envs.collect import CollectConfig, collect
 from mopo.compare import Cell, compare_cells
+from mopo.mopo_config import MopoConfig
 from mopo.report import comparison_section
-from mopo.sweep import cell_name, load_sweep_config, run_sweep
+from mopo.sweep import SweepConfig, cell_name, load_sweep_config, run_sweep
 from mopo.variants import Variant, VariantSpec, as_variant
-from worldmodel.config import ConfigError, load_config, to_dict
-from worldmodel.dataset import DatasetError, TrajectoryDataset
+from worldmodel.config import load_config, to_dict
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError
+from worldmodel.errors import ConfigError
 from worldmodel.evaluate import EvalConfig, evaluate_runs
 from worldmodel.io import atomic_write_json, atomic_write_text, provenance
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.lock import FolderLock
+from worldmodel.ranges import bounded, check_ranges
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 ProgressCallback = Callable[[str, dict[str, Any]], None]
 """Receives ``(stage, info)``: the stage name and that stage's own progress dict."""
@@ -63,22 +69,21 @@ class PipelineConfig:
     the same data with the same seed, as ``world_model``; empty skips the comparison."""
     baseline_world_model_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the baseline's config."""
-    compare_seeds: int = 1
+    compare_seeds: int = bounded(1, low=1)
     """Seeds of the comparison, from the world model's own; each further seed trains both models again in
     ``compare/``."""
     sweep: str = "configs/ant/sweep_quick.yaml"
     """``mopo sweep`` config (λ grid, seeds, and the MOPO-PPO run of each cell)."""
     sweep_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides of the sweep config."""
-    long_horizon: int = 160
+    long_horizon: int = bounded(160, low=0)
     """Open-loop steps of the world model's long-horizon RMSE (the imagination depth)."""
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         for name in ("collect", "sweep"):
             if not Path(getattr(self, name)).is_file():
                 raise ConfigError(f"pipeline.{name}: config file {getattr(self, name)} does not exist")
-        if self.compare_seeds < 1:
-            raise ConfigError(f"pipeline.compare_seeds must be >= 1, got {self.compare_seeds}")
         name = as_variant(self.world_model).name  # also checks that its files exist
         if self.baseline_world_model and as_variant(self.baseline_world_model).name == name:
             raise ConfigError(
@@ -94,33 +99,93 @@ def _dataset_complete(path: Path) -> bool:
         return False
 
 
+class _Timings:
+    """Seconds each stage took when it last did work, in ``out/timings.json``; a skipped (finished) stage keeps its
+    earlier time."""
+
+    def __init__(self, out: Path) -> None:
+        self.file = out / "timings.json"
+        self.seconds: dict[str, float] = json.loads(self.file.read_text()) if self.file.exists() else {}
+
+    def record(self, stage: str, start: float, ran: bool = True) -> None:
+        if ran or stage not in self.seconds:
+            self.seconds[stage] = time.perf_counter() - start
+        atomic_write_json(self.file, self.seconds)
+
+
+def _reporter(progress: ProgressCallback | None, stage: str) -> Callable[[Any], None] | None:
+    """One stage's progress callback: its updates (a dict or a dataclass instance) tagged with the stage name."""
+    if progress is None:
+        return None
+    return lambda info: progress(stage, info if isinstance(info, dict) else vars(info))
+
+
 def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs (or resumes) every stage and writes the report; returns the report's summary."""
+    """Runs (or resumes) every stage and writes the report; returns the report's summary.
+
+    The pipeline folder is locked for the whole run (:class:`~worldmodel.lock.FolderLock`); each stage locks its
+    own subfolder as the single command does.
+
+    Raises:
+        FolderLockedError: If another process writes into ``config.out``.
+    """
     out = Path(config.out)
-    timings_file = out / "timings.json"
-    # Seconds each stage took when it last did work; a skipped (finished) stage keeps its earlier time.
-    timings: dict[str, float] = json.loads(timings_file.read_text()) if timings_file.exists() else {}
+    with FolderLock(out, "pipeline"):
+        timings = _Timings(out)
+        dataset_path = out / "collect" / "dataset"
+        collect_config = _collect_stage(config, out, timings, progress)
+        wm_config = _world_model_stage(config, out, dataset_path, timings, progress)
+        comparison = None
+        if config.baseline_world_model:
+            start = time.perf_counter()
+            cells = comparison_cells(config, out, dataset_path, wm_config.seed)
+            compare_progress = _reporter(progress, "compare")
+            comparison = compare_cells(
+                cells, out / "compare", long_horizon=config.long_horizon, progress=compare_progress
+            )
+            timings.record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
+        start = time.perf_counter()
+        wm_eval = evaluate_runs(
+            EvalConfig(
+                runs=[str(out / "world_model")],
+                out=str(out / "world_model_eval"),
+                long_horizon=config.long_horizon,
+                device=wm_config.device,
+                seed=wm_config.seed,
+            )
+        )
+        timings.record("world_model_eval_s", start)
+        sweep, cell, sweep_result = _sweep_stage(config, out, timings, progress)
+        configs = {
+            "collect": to_dict(collect_config),
+            "world_model": to_dict(wm_config),
+            **({"baseline_world_model": comparison["cells"][0]["trained_config"]} if comparison else {}),
+            "sweep": {**to_dict(sweep), **to_dict(cell)},
+            "pipeline": to_dict(config),
+        }
+        window = (wm_config.data.window, wm_config.data.stride)
+        return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings.seconds, comparison)
 
-    def record(stage: str, start: float, ran: bool = True) -> None:
-        if ran or stage not in timings:
-            timings[stage] = time.perf_counter() - start
-        atomic_write_json(timings_file, timings)
 
-    def report(stage: str) -> Callable[[Any], None] | None:
-        if progress is None:
-            return None
-        return lambda info: progress(stage, info if isinstance(info, dict) else vars(info))
-
+def _collect_stage(
+    config: PipelineConfig, out: Path, timings: _Timings, progress: ProgressCallback | None
+) -> CollectConfig:
+    """Collects into ``out/collect`` unless its dataset is complete; returns the collect config."""
     start = time.perf_counter()
     collect_config = load_config(
         CollectConfig, config.collect, [*config.collect_overrides, f"out_dir={out / 'collect'}", "overwrite=true"]
     )
-    dataset_path = out / "collect" / "dataset"
-    ran = not _dataset_complete(dataset_path)
+    ran = not _dataset_complete(out / "collect" / "dataset")
     if ran:
-        collect(collect_config, progress=report("collect"))
-    record("collect_s", start, ran)
+        collect(collect_config, progress=_reporter(progress, "collect"))
+    timings.record("collect_s", start, ran)
+    return collect_config
 
+
+def _world_model_stage(
+    config: PipelineConfig, out: Path, dataset_path: Path, timings: _Timings, progress: ProgressCallback | None
+) -> TrainConfig:
+    """Trains (or resumes, or finds finished) the world model in ``out/world_model``; returns its config."""
     start = time.perf_counter()
     world_model = as_variant(config.world_model)
     wm_config = load_config(
@@ -133,31 +198,18 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
             f"run_dir={out / 'world_model'}",
         ],
     )
-    trainer = Trainer(wm_config, progress=report("world_model"))
+    trainer = Trainer(wm_config, progress=_reporter(progress, "world_model"))
     trainer.resume_if_possible()
     ran = trainer.iteration < trainer.schedule.total_iterations
     trainer.fit()
-    record("world_model_s", start, ran)
+    timings.record("world_model_s", start, ran)
+    return wm_config
 
-    comparison = None
-    if config.baseline_world_model:
-        start = time.perf_counter()
-        cells = comparison_cells(config, out, dataset_path, wm_config.seed)
-        comparison = compare_cells(cells, out / "compare", long_horizon=config.long_horizon, progress=report("compare"))
-        record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
 
-    start = time.perf_counter()
-    wm_eval = evaluate_runs(
-        EvalConfig(
-            runs=[str(out / "world_model")],
-            out=str(out / "world_model_eval"),
-            long_horizon=config.long_horizon,
-            device=wm_config.device,
-            seed=wm_config.seed,
-        )
-    )
-    record("world_model_eval_s", start)
-
+def _sweep_stage(
+    config: PipelineConfig, out: Path, timings: _Timings, progress: ProgressCallback | None
+) -> tuple[SweepConfig, MopoConfig, dict[str, Any]]:
+    """Runs (or reads back) the λ sweep in ``out/sweep``; returns its two configs and its result."""
     start = time.perf_counter()
     sweep, cell = load_sweep_config(
         config.sweep,
@@ -168,18 +220,9 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         for value in sweep.lambdas
         for seed in range(sweep.seeds)
     )
-    sweep_result = run_sweep(sweep, cell, progress=report("sweep"))
-    record("sweep_s", start, ran)
-
-    configs = {
-        "collect": to_dict(collect_config),
-        "world_model": to_dict(wm_config),
-        **({"baseline_world_model": comparison["cells"][0]["trained_config"]} if comparison else {}),
-        "sweep": {**to_dict(sweep), **to_dict(cell)},
-        "pipeline": to_dict(config),
-    }
-    window = (wm_config.data.window, wm_config.data.stride)
-    return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings, comparison)
+    sweep_result = run_sweep(sweep, cell, progress=_reporter(progress, "sweep"))
+    timings.record("sweep_s", start, ran)
+    return sweep, cell, sweep_result
 
 
 def comparison_cells(config: PipelineConfig, out: Path, dataset_path: Path, seed: int) -> list[Cell]:
@@ -219,61 +262,85 @@ def write_report(
     folder = out / "report"
     for name, data in configs.items():
         atomic_write_text(folder / "configs" / f"{name}.yaml", yaml.safe_dump(data, sort_keys=False))
-    compare_plots = [Path(path) for path in (comparison or {}).get("files", {}).values() if path.endswith(".png")]
-    for plot in compare_plots:
-        shutil.copy2(plot, folder / plot.name)
-    plots = [*sorted((out / "world_model_eval").glob("*.png")), *sorted((out / "sweep").glob("*.png"))]
-    for plot in plots:
-        shutil.copy2(plot, folder / plot.name)
+    compare_files = (comparison or {}).get("files", {}).values()
+    compare_plots = _copy_plots([Path(path) for path in compare_files if path.endswith(".png")], folder)
+    plots = _copy_plots(
+        [*sorted((out / "world_model_eval").glob("*.png")), *sorted((out / "sweep").glob("*.png"))], folder
+    )
     dataset = TrajectoryDataset.open(dataset_path, verify=False).summary(window=window[0], stride=window[1])
     (run_eval,) = wm_eval["results"].values()
-    long = run_eval.get("long") or {}
-    behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
     lines = [
         "# Pipeline report",
         "",
         f"Made {provenance({})['created']} from the configs in `configs/`.",
         "",
         *(comparison_section(comparison, [plot.name for plot in compare_plots]) if comparison else []),
-        "## Dataset",
-        "",
-        f"{dataset['segments']} segments, {dataset['transitions']:,} transitions, {dataset['windows']} windows of "
-        f"{dataset['window']} rows (task `{dataset['task']}`, state {dataset['state_dim']}, action "
-        f"{dataset['action_dim']}).",
-        "",
-        "## World model",
-        "",
-        "| horizon | RMSE (mean over steps, z-scored) | predict-the-mean floor | windows |",
-        "|---|---|---|---|",
-        f"| 32 | {run_eval['short']['rmse_mean']:.3f} | {_mean(run_eval['short']['mean_floor']):.3f} | "
-        f"{run_eval['short']['windows']} |",
+        *_dataset_section(dataset),
+        *_world_model_section(run_eval),
+        *_sweep_section(sweep_result),
+        *["## Time per stage (when it last ran)", "", "| stage | seconds |", "|---|---|"],
+        *[f"| {name.removesuffix('_s')} | {seconds:.0f} |" for name, seconds in timings.items()],
+        *["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""],
     ]
-    if long:
-        lines.append(
-            f"| {len(long['rmse'])} | {long['rmse_mean']:.3f} | {_mean(long['mean_floor']):.3f} | {long['windows']} |"
-        )
-    lines += [
-        "",
-        "## MOPO-PPO λ sweep (simulator evaluation from held-out starts)",
-        "",
-        Path(sweep_result["report"]["table"]).read_text().rstrip(),
-        "",
-    ]
-    if behaviour:
-        lines += [
-            "Behaviour policy (the one that collected the data): "
-            + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
-            "",
-        ]
-    lines += ["## Time per stage (when it last ran)", "", "| stage | seconds |", "|---|---|"]
-    lines += [f"| {name.removesuffix('_s')} | {seconds:.0f} |" for name, seconds in timings.items()]
-    lines += ["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""]
     atomic_write_text(folder / "report.md", "\n".join(lines))
     summary = {"report": str(folder / "report.md"), "timings": timings, "dataset": dataset}
     if comparison:
         summary["comparison"] = {"verdict": comparison["verdict"], "summary": comparison["summary"]}
     atomic_write_json(folder / "summary.json", {**summary, "provenance": provenance(configs["pipeline"])})
     return json.loads(json.dumps(summary, default=str))
+
+
+def _copy_plots(plots: list[Path], folder: Path) -> list[Path]:
+    """Copies the plots into the report folder; returns them (their names are the report's links)."""
+    for plot in plots:
+        shutil.copy2(plot, folder / plot.name)
+    return plots
+
+
+def _dataset_section(dataset: dict[str, Any]) -> list[str]:
+    return [
+        "## Dataset",
+        "",
+        f"{dataset['segments']} segments, {dataset['transitions']:,} transitions, {dataset['windows']} windows of "
+        f"{dataset['window']} rows (task `{dataset['task']}`, state {dataset['state_dim']}, action "
+        f"{dataset['action_dim']}).",
+        "",
+    ]
+
+
+def _world_model_section(run_eval: dict[str, Any]) -> list[str]:
+    """The RMSE table of the world model: the 32-step horizon, and the long one when it was evaluated."""
+    short, long = run_eval["short"], run_eval.get("long") or {}
+    lines = [
+        "## World model",
+        "",
+        "| horizon | RMSE (mean over steps, z-scored) | predict-the-mean floor | windows |",
+        "|---|---|---|---|",
+        f"| 32 | {short['rmse_mean']:.3f} | {_mean(short['mean_floor']):.3f} | {short['windows']} |",
+    ]
+    if long:
+        lines.append(
+            f"| {len(long['rmse'])} | {long['rmse_mean']:.3f} | {_mean(long['mean_floor']):.3f} | {long['windows']} |"
+        )
+    return [*lines, ""]
+
+
+def _sweep_section(sweep_result: dict[str, Any]) -> list[str]:
+    """The sweep's table, then the behaviour policy's numbers when a cell recorded them."""
+    lines = [
+        "## MOPO-PPO λ sweep (simulator evaluation from held-out starts)",
+        "",
+        Path(sweep_result["report"]["table"]).read_text().rstrip(),
+        "",
+    ]
+    behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
+    if behaviour:
+        lines += [
+            "Behaviour policy (the one that collected the data): "
+            + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
+            "",
+        ]
+    return lines
 
 
 def _mean(values: list[float]) -> float:

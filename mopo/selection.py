@@ -8,7 +8,7 @@ candidate with the best score (:func:`choose`), not the last policy.
 The score (:class:`CandidateScorer`, criterion :data:`CRITERION`) is the **penalized imagined return** (raw return
 - λ·u/u_ref, the objective PPO maximizes) of the deterministic policy over ``sim_eval_horizon`` steps from
 ``selection_starts`` fixed start histories of the **training** split, rolled out by the evaluator's own rollout
-(:meth:`mopo.evaluate.SimEvaluator.rollout`) on the world model only. It is preferred to the training metric
+(:meth:`mopo.sim_evaluator.SimEvaluator.rollout`) on the world model only. It is preferred to the training metric
 ``imagination/episode_return`` averaged over the last iterations because
 
 - every candidate is scored from the same starts at the same horizon, so a difference is the policy's, not the
@@ -38,8 +38,8 @@ from torch import nn
 
 from envs.task import Task
 from mopo.dynamics import ImaginationData, WorldModelBackend
-from mopo.evaluate import Policy, SimEvalConfig, SimEvaluator
-from mopo.imagination import ImaginationConfig
+from mopo.imagination_config import ImaginationConfig
+from mopo.sim_evaluator import Policy, SimEvalConfig, SimEvaluator
 from mopo.starts import draw_starts
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import replace
@@ -89,7 +89,7 @@ class CandidateScorer:
             "lower imagination.history or set selection_starts=0",
         )
         count = starts.size
-        settings = replace(imagination, horizon=config.horizon, num_envs=count, truncate_kappa=None)
+        settings = replace(imagination, episode_length=config.horizon, num_envs=count, truncate_kappa=None)
         self.backend = WorldModelBackend(settings, world_model, task, data.train, data.state_bounds, count)
         normalizer = world_model.normalizer.to(histories.states.device)
         # The evaluator is only ever rolled out on the world model; the backend fills its simulator slot too, so

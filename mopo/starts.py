@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from worldmodel.config import ConfigError
 from worldmodel.data import Batch, WindowData
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.errors import ConfigError
 
 
 def data_state_bounds(

@@ -14,16 +14,21 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from mopo.cells import CellJob, CellsConfig, run_cells
-from mopo.evaluate import EvaluateConfig, SimEvalConfig, evaluate_policy
+from mopo.evaluate import EvaluateConfig, evaluate_policy
+from mopo.mopo_config import MopoConfig
 from mopo.report import write_sweep_report
-from mopo.train import MopoConfig, train_policy
-from worldmodel.config import ConfigError, ConfigFiles, config_data, from_dict, replace, to_dict
+from mopo.sim_evaluator import SimEvalConfig
+from mopo.train import train_policy
+from worldmodel.config import ConfigFiles, config_data, from_dict, replace, to_dict
+from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_json, provenance
+from worldmodel.lock import FolderLock
+from worldmodel.ranges import bounded
 
 
 @dataclass
@@ -31,23 +36,19 @@ class SweepConfig(CellsConfig):
     """The grid of a λ sweep and where its cells run (:class:`~mopo.cells.CellsConfig`); the remaining keys of the
     same config file configure each cell's run."""
 
-    lambdas: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 2.0, 5.0])
+    lambdas: list[float] = bounded([0.0, 0.5, 1.0, 2.0, 5.0], low=0, nonempty=True)
     """Uncertainty penalties λ (reward r − λ·u)."""
-    seeds: int = 3
+    seeds: int = bounded(3, low=1)
     """Seeds per λ (0 .. seeds-1)."""
     sweep_dir: str = "runs/sweep/ant"
     """Output folder: cells/, sweep.csv, sweep.md, plots."""
-    final_eval_starts: int = 64
+    final_eval_starts: int = bounded(64, low=1)
     """Held-out start states of each cell's final simulator evaluation."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not self.lambdas or any(not value >= 0 for value in self.lambdas):
-            raise ConfigError(f"sweep: lambdas must be a non-empty list of numbers >= 0, got {self.lambdas}")
         if len({cell_name(value, 0) for value in self.lambdas}) != len(self.lambdas):
             raise ConfigError(f"sweep: lambdas {self.lambdas} repeat a value (cells are named by λ to 6 digits)")
-        if self.seeds < 1 or self.final_eval_starts < 1:
-            raise ConfigError("sweep: seeds and final_eval_starts must be >= 1")
 
 
 SWEEP_KEYS = {f.name for f in fields(SweepConfig)}
@@ -132,20 +133,29 @@ def run_cell(
 
 
 def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs every (λ, seed) cell (finished ones are read back), then writes the report."""
+    """Runs every (λ, seed) cell (finished ones are read back), then writes the report.
+
+    The sweep folder is locked for the whole sweep (:class:`~worldmodel.lock.FolderLock`); each cell's
+    ``train-policy`` run locks its own cell folder.
+
+    Raises:
+        ConfigError: If ``world_model`` is empty.
+        FolderLockedError: If another process writes into ``sweep_dir``.
+    """
     if not base.world_model:
         raise ConfigError("sweep: world_model is empty; pass world_model=<mopo train-wm run or checkpoint.pt>")
     folder = Path(sweep.sweep_dir)
-    atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
-    jobs = [
-        CellJob(
-            cell_name(penalty_lambda, seed),
-            {"lambda": penalty_lambda, "seed": seed},
-            (base, sweep, penalty_lambda, seed),
-        )
-        for penalty_lambda in sweep.lambdas
-        for seed in range(sweep.seeds)
-    ]
-    cells = run_cells(jobs, run_cell, sweep, progress)
-    report = write_sweep_report(folder, cells)
+    with FolderLock(folder, "sweep"):
+        atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
+        jobs = [
+            CellJob(
+                cell_name(penalty_lambda, seed),
+                {"lambda": penalty_lambda, "seed": seed},
+                (base, sweep, penalty_lambda, seed),
+            )
+            for penalty_lambda in sweep.lambdas
+            for seed in range(sweep.seeds)
+        ]
+        cells = run_cells(jobs, run_cell, sweep, progress)
+        report = write_sweep_report(folder, cells)
     return {"sweep_dir": str(folder), "cells": cells, "report": report}

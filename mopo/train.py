@@ -7,8 +7,9 @@ mapped by :func:`worldmodel.config.load_config`).
 
 The run is one ``learn`` of :class:`~mopo.runner.MopoRunner` (rsl-rl's ``OnPolicyRunner`` with per-iteration
 hooks; rsl-rl is not forked). Every ``sim_eval_interval`` iterations and after the last, the policy is evaluated in
-the MuJoCo simulator and in imagination from the same held-out starts (:class:`~mopo.evaluate.SimEvaluator`) and a
-checkpoint is written, so the imagined and the simulated return of the paper's MOPO figure come out of one run.
+the MuJoCo simulator and in imagination from the same held-out starts (:class:`~mopo.sim_evaluator.SimEvaluator`)
+and a checkpoint is written, so the imagined and the simulated return of the paper's MOPO figure come out of one
+run.
 At the same iterations the policy is saved as a candidate and scored offline, in imagination from training-split
 starts (:mod:`mopo.selection`); the exported policy is the candidate with the best offline score, chosen without
 the simulator, and ``selection.json`` sets that choice beside the best candidate in hindsight (by simulated return).
@@ -28,7 +29,8 @@ Output folder ``run_dir``::
     rsl_rl/                rsl-rl's TensorBoard events, its model_<it>.pt files and its console log
 
 Resuming: a run folder with ``checkpoint.pt`` continues from it (``resume=true``, the default) after checking that
-the config agrees except for the keys in :data:`RESUMABLE_CHANGES`; metric rows past the checkpoint are dropped.
+the config (:class:`~mopo.mopo_config.MopoConfig`) agrees except for the keys in
+:data:`~mopo.mopo_config.RESUMABLE_CHANGES`; metric rows past the checkpoint are dropped.
 The imagined env restarts from fresh histories (drawn with ``seed + iterations done``), so a resumed run is
 reproducible but not bit-identical to an uninterrupted one.
 """
@@ -37,121 +39,34 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
-import onnx
 import torch
-from rsl_rl.models import MLPModel
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
+from envs.ppo import rsl_rl_console, runner_config
 from envs.task import Task, make_task
 from envs.vec_env import VecEnvWrapper
 from mopo.dynamics import ImaginationData, load_imagination_data
-from mopo.evaluate import POLICY_METADATA, SimEvalConfig, SimEvaluator
-from mopo.imagination import LOG_PREFIX, ImaginationConfig, ImaginationEnv
-from mopo.rsl_compat import onnx_module
+from mopo.imagination import LOG_PREFIX, ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
+from mopo.mopo_config import RESUMABLE_CHANGES, MopoConfig, imagination_config
+from mopo.policy_file import export_policy
 from mopo.runner import MOPO_PPO, MopoRunner, RunnerHooks
 from mopo.selection import CandidateScorer, drop_candidates_after, save_candidate, select
+from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
-from worldmodel.config import ConfigError, changed_keys, replace, to_dict, upgrade
-from worldmodel.io import (
-    atomic_write,
-    atomic_write_json,
-    provenance,
-    resolve_device,
-    seed_everything,
-)
+from worldmodel.config import changed_keys, to_dict, upgrade
+from worldmodel.errors import ConfigError
+from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
 
 ProgressCallback = Callable[[dict[str, Any]], None]
-
-
-@dataclass
-class MopoConfig:
-    """A MOPO-PPO run (``mopo train-policy``); ``lambda=`` is an alias of ``imagination.penalty_lambda``."""
-
-    ALIASES: ClassVar[dict[str, str]] = {"lambda": "imagination.penalty_lambda"}
-    """Top-level aliases :func:`worldmodel.config.load_config` maps to their keys."""
-
-    world_model: str = ""
-    """World-model run folder or ``checkpoint.pt`` (from ``mopo train-wm``); required."""
-    data_path: str = ""
-    """The dataset folder, when it moved since world-model training; empty uses the recorded one."""
-    imagination: ImaginationConfig = field(default_factory=ImaginationConfig)
-    """The imagined environment (λ, uncertainty kind, N, horizon, ...); its ``seed`` and ``device`` are replaced
-    by this config's."""
-    iterations: int = 1000
-    """PPO iterations in total (a resumed run stops at the same total)."""
-    num_steps_per_env: int = 24
-    """Rollout length per imagined env per PPO iteration."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyperparameters (shared with ``mopo collect``)."""
-    actor: ActorConfig = field(default_factory=ActorConfig)
-    """Policy network."""
-    critic: CriticConfig = field(default_factory=CriticConfig)
-    """Value network."""
-    init_at_random_ep_len: bool = True
-    """Start the first imagined episodes at random time steps (decorrelates time-outs); first chunk only."""
-    sim_eval_interval: int = 50
-    """K: evaluate in the simulator and write a checkpoint every K iterations (and at the end)."""
-    sim_eval_starts: int = 32
-    """Start states of each simulator evaluation (held-out histories); 0 disables the evaluations."""
-    sim_eval_horizon: int = 160
-    """Steps of each evaluation rollout (at most the simulator's time-out); also the selection's horizon."""
-    selection_starts: int = 32
-    """Training-split start states of each candidate's offline score (:mod:`mopo.selection`); 0 saves no
-    candidates and exports the last policy."""
-    seed: int = 0
-    """Seeds every generator (torch, NumPy, the imagination's draws, the evaluation starts)."""
-    device: str = "auto"
-    """Device of PPO and the world model (``auto``, ``cpu``, ``cuda[:i]``); the simulator runs on the CPU."""
-    run_dir: str = "runs/mopo/ant"
-    """Output folder (module docstring)."""
-    resume: bool = True
-    """Continue from ``run_dir/checkpoint.pt`` when it exists; false refuses a folder that holds one."""
-    tensorboard: bool = True
-    """Write TensorBoard events (ours in ``run_dir``, rsl-rl's in ``run_dir/rsl_rl``)."""
-    torch_threads: int = 0
-    """CPU threads for torch during the run; 0 keeps torch's default."""
-
-    def __post_init__(self) -> None:
-        positive = {
-            "iterations": self.iterations,
-            "num_steps_per_env": self.num_steps_per_env,
-            "sim_eval_interval": self.sim_eval_interval,
-            "sim_eval_horizon": self.sim_eval_horizon,
-        }
-        for name, value in positive.items():
-            if value < 1:
-                raise ConfigError(f"MopoConfig.{name}: must be >= 1, got {value}")
-        if min(self.sim_eval_starts, self.selection_starts, self.torch_threads) < 0:
-            raise ConfigError(
-                f"MopoConfig: sim_eval_starts, selection_starts and torch_threads must be >= 0, got "
-                f"{self.sim_eval_starts}, {self.selection_starts}, {self.torch_threads}"
-            )
-        if self.imagination.num_envs * self.num_steps_per_env < self.ppo.num_mini_batches:
-            raise ConfigError(
-                f"MopoConfig: imagination.num_envs * num_steps_per_env = "
-                f"{self.imagination.num_envs * self.num_steps_per_env} is smaller than ppo.num_mini_batches = "
-                f"{self.ppo.num_mini_batches}; raise the rollout size"
-            )
-
-
-RESUMABLE_CHANGES = ("iterations", "run_dir", "device", "resume", "tensorboard", "torch_threads", "sim_eval_")
-"""Config keys that may differ between a checkpoint and the run resuming it (prefixes)."""
-
-
-def imagination_config(config: MopoConfig, device: torch.device) -> ImaginationConfig:
-    """The imagined env's effective config: this run's seed and device (derived here, once)."""
-    return replace(config.imagination, seed=config.seed, device=str(device))
 
 
 class RolloutStatsVecEnv(VecEnvWrapper):
@@ -214,49 +129,6 @@ def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> N
         raise ConfigError(
             f"{path}: cannot resume, the config differs in {changed}; use the same config or another run_dir"
         )
-
-
-def export_policy(actor: MLPModel, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
-    """TorchScript and ONNX (dynamic batch) exports of the deterministic policy, with ``metadata`` in both.
-
-    The TorchScript file is rsl-rl's ``as_jit`` module (what ``runner.export_policy_to_jit`` writes) saved with
-    ``metadata`` as an extra file; the ONNX file is rsl-rl's ``as_onnx`` module exported with a symbolic batch
-    dimension and ``metadata`` in its ``metadata_props``. Both map observations (B, O) to actions (B, A).
-
-    Returns:
-        Paths: ``jit``, ``onnx``, ``metadata``.
-    """
-    folder.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(metadata, default=str)
-    scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
-    jit_path = atomic_write(
-        folder / "policy.pt", lambda tmp: scripted.save(str(tmp), _extra_files={POLICY_METADATA: text})
-    )
-    onnx_model = onnx_module(actor).to("cpu").eval()
-    example = torch.zeros(2, onnx_model.input_size)
-
-    def write_onnx(tmp: Path) -> None:
-        torch.onnx.export(
-            onnx_model,
-            (example,),
-            str(tmp.with_suffix(".build.onnx")),
-            input_names=onnx_model.input_names,
-            output_names=onnx_model.output_names,
-            dynamic_shapes=({0: torch.export.Dim("batch")},),
-            opset_version=18,
-            dynamo=True,
-            verbose=False,
-        )
-        model = onnx.load(str(tmp.with_suffix(".build.onnx")))
-        tmp.with_suffix(".build.onnx").unlink()
-        for key in ("penalty_lambda", "uncertainty", "world_model"):
-            model.metadata_props.add(key=key, value=str(metadata.get(key)))
-        model.metadata_props.add(key=POLICY_METADATA, value=text)
-        onnx.save(model, str(tmp))
-
-    onnx_path = atomic_write(folder / "policy.onnx", write_onnx)
-    meta_path = atomic_write_json(folder / "policy.json", metadata)
-    return {"jit": str(jit_path), "onnx": str(onnx_path), "metadata": str(meta_path)}
 
 
 def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
@@ -444,6 +316,7 @@ def _export_metadata(description: dict[str, Any], iterations: int, task: Task) -
     return {
         **{key: description[key] for key in ("kind", "penalty_lambda", "penalty", "uncertainty", "world_model")},
         "iterations": iterations,
+        "task": task.name,
         "observation_dim": task.observation_dim,
         "action_dim": task.action_dim,
         "config": description["config"],

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
 
 
 @dataclass

@@ -16,10 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from worldmodel.config import ConfigError, load_config, to_dict
+from worldmodel.config import load_config, to_dict
+from worldmodel.errors import ConfigError
 from worldmodel.io import versions
+from worldmodel.ranges import bounded, check_ranges
 from worldmodel.thresholds import dataset_source, estimator_key, write_thresholds
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 
 @dataclass
@@ -31,9 +34,9 @@ class CalibrateConfig:
     (its main phase is skipped)."""
     train_overrides: list[str] = field(default_factory=list)
     """``key=value`` overrides applied to that config."""
-    seeds: int = 3
+    seeds: int = bounded(3, low=1)
     """Independent warm-up runs (seeds 0 .. seeds-1); the paper averages over at least 3."""
-    anchors: list[int] = field(default_factory=lambda: [2, 4, 6, 8])
+    anchors: list[int] = bounded([2, 4, 6, 8], low=1, nonempty=True)
     """Forecast steps k whose thresholds are written as ``anchor@k``."""
     output: str = "configs/ant/thresholds.yaml"
     """Frozen-thresholds YAML; other estimators' entries already in it are kept."""
@@ -41,15 +44,12 @@ class CalibrateConfig:
     """Folder for the warm-up runs (one sub-folder per seed)."""
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if not self.train_config:
             raise ConfigError(
                 "calibrate: train_config is empty; pass the train-wm YAMLs to stack, e.g. "
                 "[configs/ant/wm.yaml, configs/wm/fixed32.yaml]"
             )
-        if self.seeds < 1:
-            raise ConfigError(f"calibrate: seeds must be >= 1 (the paper uses >= 3), got {self.seeds}")
-        if not self.anchors or any(k < 1 for k in self.anchors):
-            raise ConfigError(f"calibrate: anchors must be forecast steps >= 1, got {self.anchors}")
 
 
 def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:

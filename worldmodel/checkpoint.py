@@ -13,11 +13,12 @@ from typing import Any
 
 import torch
 
-from worldmodel.config import ConfigError, from_dict, upgrade
-from worldmodel.data import Normalizer
-from worldmodel.dataset import DatasetMeta
-from worldmodel.errors import name_some, nonfinite_parameters
+from worldmodel.config import from_dict, upgrade
+from worldmodel.dataset_format import DatasetMeta
+from worldmodel.errors import ConfigError, name_some, nonfinite_parameters
 from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.normalizer import Normalizer
+from worldmodel.train_config import TrainConfig
 
 CHECKPOINT_FORMAT = 2
 
@@ -37,8 +38,6 @@ def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
         raise ConfigError(f"world-model checkpoint {path} cannot be read ({error}); it may be truncated") from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: not a world-model checkpoint of this package (format {CHECKPOINT_FORMAT})")
-    from worldmodel.trainer import TrainConfig  # here, not at the top: worldmodel.trainer imports this module
-
     return {**state, "config": upgrade(TrainConfig, state["config"])}
 
 

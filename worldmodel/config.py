@@ -9,6 +9,8 @@ such as ``train.iterations=20`` or ``lambdas=[0,1]``. It builds the dataclass, c
   renamed (its ``RENAMED`` table, e.g. ``{"schedule": "truncation"}``) is an error that names the new key;
 - a value of the wrong type, or a ``Literal`` mode that is not one of its choices, is an error that
   names the field, the expected type and the value found;
+- a number outside the range its field declares (``gamma: float = bounded(0.99, 0, 1, open_low=True)``, a
+  :class:`Range`) is an error that names the dotted key, the value and the range (:func:`check_ranges`);
 - an alias (the schema's ``ALIASES``, e.g. ``lambda`` for ``imagination.penalty_lambda``) is mapped to its key
   within each layer, so one rule holds everywhere: a later layer wins over an earlier one, and a single layer
   that gives the alias and the key different values is an error that spells out both.
@@ -22,7 +24,6 @@ round-trips through :func:`from_dict` (artifacts record it).
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -30,11 +31,10 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 
 import yaml
 
+from worldmodel.errors import ConfigError
+from worldmodel.ranges import check_ranges
+
 T = TypeVar("T")
-
-
-class ConfigError(ValueError):
-    """A user-supplied config (file, override or value) does not fit the schema."""
 
 
 def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") -> T:
@@ -80,6 +80,11 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") 
 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
+    """Checks ``value`` against the type hint ``tp`` and returns it converted (nested dataclasses built).
+
+    Raises:
+        ConfigError: Naming ``where``, what was expected and the value found.
+    """
     origin = get_origin(tp)
     if tp is Any:
         return value
@@ -93,35 +98,51 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected one of {list(choices)}, got {value!r}")
         return value
     if origin in (Union, types.UnionType):
-        options = get_args(tp)
-        if value is None and type(None) in options:
-            return None
-        for option in options:
-            if option is type(None):
-                continue
-            if isinstance(value, dict) and dataclasses.is_dataclass(option):
-                return _convert(option, value, where)  # a mapping can only be this option: keep its own error
-            try:
-                return _convert(option, value, where)
-            except ConfigError:
-                continue
-        raise ConfigError(f"{where}: {value!r} fits none of {_type_name(tp)}")
+        return _convert_union(tp, value, where)
     if origin in (list, tuple):
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{where}: expected a list ({_type_name(tp)}), got {value!r}")
-        args = get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(args) != len(value):
-                raise ConfigError(f"{where}: expected {len(args)} items, got {len(value)}")
-            return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
-        item = args[0] if args else Any
-        items = [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
+        return _convert_sequence(tp, value, where)
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         key_tp, val_tp = get_args(tp) or (Any, Any)
         return {_convert(key_tp, k, where): _convert(val_tp, v, f"{where}.{k}") for k, v in value.items()}
+    return _convert_scalar(tp, value, where)
+
+
+def _convert_union(tp: Any, value: Any, where: str) -> Any:
+    """``value`` as the first option of the union ``tp`` it fits (``None`` where the union allows it)."""
+    options = get_args(tp)
+    if value is None and type(None) in options:
+        return None
+    for option in options:
+        if option is type(None):
+            continue
+        if isinstance(value, dict) and dataclasses.is_dataclass(option):
+            return _convert(option, value, where)  # a mapping can only be this option: keep its own error
+        try:
+            return _convert(option, value, where)
+        except ConfigError:
+            continue
+    raise ConfigError(f"{where}: {value!r} fits none of {_type_name(tp)}")
+
+
+def _convert_sequence(tp: Any, value: Any, where: str) -> Any:
+    """``value`` as the list or tuple ``tp``, item by item (a fixed-length tuple also by count)."""
+    origin = get_origin(tp)
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{where}: expected a list ({_type_name(tp)}), got {value!r}")
+    args = get_args(tp)
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        if len(args) != len(value):
+            raise ConfigError(f"{where}: expected {len(args)} items, got {len(value)}")
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    item = args[0] if args else Any
+    items = [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
+    return tuple(items) if origin is tuple else items
+
+
+def _convert_scalar(tp: Any, value: Any, where: str) -> Any:
+    """``value`` checked as a float, int, bool, str or Path hint; any other hint passes it through unchanged."""
     if tp is float:
         if isinstance(value, str):
             # YAML 1.1 reads "3e-4" (no dot) as a string; accept any spelling Python reads as a float.
@@ -301,10 +322,13 @@ def load_config(
         defaults: Plain data below the files (e.g. what a run recorded), above the schema's defaults.
 
     Raises:
-        ConfigError: On a bad file, key or value (:func:`config_data`, :func:`from_dict`).
+        ConfigError: On a bad file, key or value (:func:`config_data`, :func:`from_dict`), or a number outside the
+            range its field declares (:func:`check_ranges`).
     """
     data, where = config_data(cls, files, overrides, aliases, defaults)
-    return from_dict(cls, data, where)
+    config = from_dict(cls, data, where)
+    check_ranges(config)
+    return config
 
 
 def _map_aliases(layer: dict[str, Any], aliases: Mapping[str, str], where: str) -> dict[str, Any]:
@@ -364,19 +388,6 @@ def changed_keys(saved: dict[str, Any], current: dict[str, Any], allowed: tuple[
 
 def replace(config: T, **changes: Any) -> T:
     """A copy of ``config`` with fields changed (validated like any other input)."""
-    return from_dict(type(config), merge(to_dict(config), changes), type(config).__name__)
-
-
-def check_number(
-    where: str, value: float, low: float | None = None, high: float | None = None, *, open_low: bool = False
-) -> None:
-    """Refuses a config number that is not finite or outside ``[low, high]`` (``(low, high]`` with ``open_low``).
-
-    Raises:
-        ConfigError: Naming ``where`` (the dotted key), the value and the allowed range.
-    """
-    below = low is not None and (value <= low if open_low else value < low)
-    if not math.isfinite(value) or below or (high is not None and value > high):
-        left = "(" if open_low else "["
-        allowed = f"{left}{'-inf' if low is None else low}, {'inf' if high is None else high}]"
-        raise ConfigError(f"{where} must be a finite number in {allowed}, got {value}; fix the config or override")
+    changed = from_dict(type(config), merge(to_dict(config), changes), type(config).__name__)
+    check_ranges(changed)
+    return changed

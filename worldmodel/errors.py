@@ -1,8 +1,13 @@
-"""Errors of a training run that the CLI turns into one line, and the finiteness check behind them."""
+"""The package's error types that the CLI turns into one line (a config that does not fit its schema, a training
+run that became non-finite), and the finiteness check behind the latter."""
 
 from __future__ import annotations
 
 import torch
+
+
+class ConfigError(ValueError):
+    """A user-supplied config (file, override or value) does not fit the schema."""
 
 
 class NonFiniteTrainingError(RuntimeError):

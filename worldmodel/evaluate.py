@@ -22,11 +22,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from worldmodel.checkpoint import LoadedWorldModel, load_world_model
-from worldmodel.config import ConfigError, from_dict, to_dict
+from worldmodel.checkpoint import LoadedWorldModel, check_checkpoint_fits, load_checkpoint, load_world_model
+from worldmodel.config import from_dict, to_dict
 from worldmodel.data import Batch, DataConfig, load_splits
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_json, provenance, resolve_device
 from worldmodel.model import WorldModel
+from worldmodel.ranges import bounded, check_ranges
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.uncertainty import aleatoric, epistemic_per_dim
 
@@ -156,24 +159,23 @@ class EvalConfig:
     """Run folders (or checkpoint files) of trained world models."""
     out: str = "runs/eval_wm"
     """Output folder for ``eval.json`` and the PNG plots."""
-    long_horizon: int = 160
+    long_horizon: int = bounded(160, low=0)
     """Open-loop forecast steps for the long-horizon RMSE (0 skips it)."""
-    max_windows: int = 2048
+    max_windows: int = bounded(2048, low=0)
     """Validation windows evaluated per horizon (0 = all)."""
-    batch_size: int = 512
+    batch_size: int = bounded(512, low=1)
     """Windows per evaluation batch."""
     data_path: str = ""
     """Dataset folder; empty = the one each model was trained on."""
     device: str = "auto"
     """``auto``, ``cpu`` or ``cuda``."""
-    seed: int = 0
+    seed: int = bounded(0, low=0)
     """Seed of the window subset."""
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if not self.runs:
             raise ConfigError("eval-wm: runs is empty; pass runs=[runs/wm_a,runs/wm_b]")
-        if self.long_horizon < 0 or self.max_windows < 0 or self.batch_size < 1:
-            raise ConfigError("eval-wm: long_horizon and max_windows must be >= 0 and batch_size >= 1")
 
 
 def evaluate_run(loaded: LoadedWorldModel, config: EvalConfig, device: torch.device) -> dict[str, Any]:
@@ -181,6 +183,8 @@ def evaluate_run(loaded: LoadedWorldModel, config: EvalConfig, device: torch.dev
     data_config = from_dict(DataConfig, loaded.config["data"], f"{loaded.path}: data")
     if config.data_path:
         data_config = from_dict(DataConfig, {**loaded.config["data"], "path": config.data_path}, "eval-wm data")
+    meta = TrajectoryDataset.open(data_config.path, verify=False).meta
+    check_checkpoint_fits(load_checkpoint(loaded.path), meta, f"eval-wm: {loaded.path} on dataset {data_config.path}")
     _, _, _, val = load_splits(data_config, device, normalizer=loaded.normalizer)
     history, forecast = data_config.history, data_config.forecast
     layout = loaded.meta.layout

@@ -13,10 +13,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
+from worldmodel.ranges import bounded, check_ranges
 
 Phase = Literal["warmup_single", "warmup_full", "main"]
 TrainingMode = Literal["fixed", "adaptive", "scripted", "rwmu"]
@@ -141,28 +142,28 @@ class TruncationConfig:
     mode: TrainingMode = "adaptive"
     """``fixed`` (fixed-32 / fixed-8 after warm-up), ``adaptive``, ``scripted`` (replay) or ``rwmu`` (full
     horizon from iteration 0, no warm-up, no bootstrap)."""
-    iterations: int = 150
+    iterations: int = bounded(150, low=1)
     """Total training iterations, warm-up included."""
-    warmup_single_iterations: int = 50
+    warmup_single_iterations: int = bounded(50, low=0)
     """Bootstrap single-step warm-up iterations (horizon 1)."""
-    warmup_full_iterations: int = 10
+    warmup_full_iterations: int = bounded(10, low=0)
     """Full-horizon (h_max) warm-up iterations after the single-step ones; anchor@k is calibrated here."""
-    h_min: int = 4
+    h_min: int = bounded(4, low=1)
     """Adaptive: forecast steps always taken."""
-    h_max: int | None = None
+    h_max: int | None = bounded(None, low=1, none=True)
     """Maximum / full rollout horizon; ``None`` = the data's forecast length (32)."""
-    fixed_horizon: int = 32
+    fixed_horizon: int = bounded(32, low=1)
     """``fixed`` mode: main-phase horizon (32 or 8)."""
-    threshold: float | None = None
+    threshold: float | None = bounded(None, low=0, none=True)
     """``adaptive``: epistemic threshold T (paper Table anchor_thresholds, e.g. 0.1332 for Ant anchor@2); may be
     set after calibration with :meth:`TrainingSchedule.with_threshold`."""
     threshold_file: str | None = None
     """``adaptive`` without ``threshold``: a frozen-thresholds YAML written by ``mopo calibrate``; T is its
     entry for this model's estimator at ``anchor``. The entry must have been calibrated on the task and state
     layout of ``data.path`` (:func:`worldmodel.thresholds.check_source`)."""
-    anchor: int = 2
+    anchor: int = bounded(2, low=1)
     """anchor@k of the frozen threshold looked up in ``threshold_file`` (the paper's default is anchor@2)."""
-    scripted_lengths: list[int] = field(default_factory=list)
+    scripted_lengths: list[int] = bounded([], low=1)
     """``scripted``: recorded rollout length per absolute iteration (warm-up included)."""
     scripted_from: str | None = None
     """``scripted`` without ``scripted_lengths``: a run folder whose ``metrics.jsonl`` rollout lengths are replayed
@@ -171,10 +172,13 @@ class TruncationConfig:
     """Whether bootstrap weights also apply in the full-horizon warm-up (paper: bootstrap *single-step* warm-up)."""
 
     def __post_init__(self) -> None:
-        if self.iterations < 1 or self.warmup_single_iterations < 0 or self.warmup_full_iterations < 0:
-            raise ConfigError("truncation: iterations must be >= 1 and warm-up iteration counts >= 0")
-        for name in ("h_min", "fixed_horizon") + (("h_max",) if self.h_max is not None else ()):
-            _check_steps(f"truncation.{name}", getattr(self, name))
+        check_ranges(self, "truncation")
+        warmup = self.warmup_single_iterations + self.warmup_full_iterations
+        if self.mode != "rwmu" and warmup > self.iterations:
+            raise ConfigError(
+                f"truncation: the warm-up (warmup_single_iterations + warmup_full_iterations = {warmup}) is longer "
+                f"than the run (iterations = {self.iterations}); shorten the warm-up or raise truncation.iterations"
+            )
         if self.h_max is not None and self.h_min > self.h_max:
             raise ConfigError(f"truncation: h_min={self.h_min} must not exceed h_max={self.h_max}")
 

@@ -12,7 +12,7 @@ key                    shape, dtype    meaning
 ``terminals``          (N_t,) bool     s_{t+1} is terminal
 ``timeouts``           (N_t,) bool     the segment ends at s_{t+1} without termination (time-out, cut at the
                                        segment cap, or end of collection)
-``infos/end_reason``   (N_t,) u8       :class:`~worldmodel.dataset.EndReason` at a segment's last transition,
+``infos/end_reason``   (N_t,) u8       :class:`~worldmodel.dataset_format.EndReason` at a segment's last transition,
                                        0 elsewhere (only where the dataset stores end reasons)
 ``metadata/worldmodel_meta``  ()  str  the source ``meta.json`` as JSON text
 =====================  ==============  =================================================================
@@ -32,7 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from worldmodel.dataset import DatasetError, DatasetMeta, DatasetWriter, EndReason, TrajectoryDataset
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError, DatasetMeta, EndReason
+from worldmodel.dataset_writer import DatasetWriter
 
 D4RL_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
 END_REASON_KEY = "infos/end_reason"

@@ -64,8 +64,27 @@ def atomic_write_json(path: str | Path, data: Any) -> Path:
 
 
 def atomic_torch_save(path: str | Path, obj: Any) -> Path:
-    """Atomically writes ``obj`` with :func:`torch.save`."""
-    return atomic_write(path, lambda tmp: torch.save(obj, tmp))
+    """Atomically writes ``obj`` with :func:`torch.save`.
+
+    torch reports a failed write (a full disk) as a RuntimeError that only says ``unexpected pos``; saving through a
+    Python file keeps the write's own OSError as that RuntimeError's context, and it is raised instead, so a full
+    disk reads as one. Any other RuntimeError passes unchanged.
+
+    Raises:
+        OSError: The write's error (e.g. ``ENOSPC``), naming ``path``.
+    """
+
+    def save(tmp: Path) -> None:
+        try:
+            with open(tmp, "wb") as file:
+                torch.save(obj, file)
+        except RuntimeError as error:
+            write_error = error.__context__
+            if not isinstance(write_error, OSError) or write_error.errno is None:
+                raise
+            raise OSError(write_error.errno, write_error.strerror, str(path)) from error
+
+    return atomic_write(path, save)
 
 
 def versions() -> dict[str, str]:

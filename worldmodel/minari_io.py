@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from worldmodel.dataset import DatasetError, EndReason
+from worldmodel.dataset_format import DatasetError, EndReason
 from worldmodel.interchange import Segment
 
 END_REASON_INFO = "end_reason"
@@ -77,31 +77,7 @@ def write_minari(
         DatasetError: On a segment without rewards, or an id Minari already holds.
     """
     minari = _minari()
-    from minari.data_collector import EpisodeBuffer
-
-    buffers = []
-    for index, segment in enumerate(segments):
-        if segment.rewards is None:
-            raise DatasetError(
-                f"segment {index} has no rewards: Minari episodes need per-step rewards; export to .npz instead"
-            )
-        steps = len(segment.states) - 1
-        last = np.zeros(steps, dtype=bool)
-        last[-1] = True
-        reason = np.zeros(steps + 1, dtype=np.uint8)
-        reason[-1] = segment.end_reason
-        terminal = segment.end_reason == EndReason.TERMINATED
-        buffers.append(
-            EpisodeBuffer(
-                id=index,
-                observations=np.asarray(segment.states, dtype=np.float32),
-                actions=np.asarray(segment.actions[:-1], dtype=np.float32),
-                rewards=np.asarray(segment.rewards[:-1], dtype=np.float64),
-                terminations=last & terminal,
-                truncations=last & (not terminal),
-                infos={END_REASON_INFO: reason},
-            )
-        )
+    buffers = [_episode_buffer(index, segment) for index, segment in enumerate(segments)]
     with minari_root(root):
         try:
             return minari.create_dataset_from_buffers(
@@ -114,6 +90,31 @@ def write_minari(
             )
         except ValueError as error:
             raise DatasetError(f"Minari dataset {dataset_id!r}: {error}") from error
+
+
+def _episode_buffer(index: int, segment: Segment) -> Any:
+    """Segment ``index`` as Minari's ``EpisodeBuffer`` (module docstring); raises DatasetError without rewards."""
+    from minari.data_collector import EpisodeBuffer
+
+    if segment.rewards is None:
+        raise DatasetError(
+            f"segment {index} has no rewards: Minari episodes need per-step rewards; export to .npz instead"
+        )
+    steps = len(segment.states) - 1
+    last = np.zeros(steps, dtype=bool)
+    last[-1] = True
+    reason = np.zeros(steps + 1, dtype=np.uint8)
+    reason[-1] = segment.end_reason
+    terminal = segment.end_reason == EndReason.TERMINATED
+    return EpisodeBuffer(
+        id=index,
+        observations=np.asarray(segment.states, dtype=np.float32),
+        actions=np.asarray(segment.actions[:-1], dtype=np.float32),
+        rewards=np.asarray(segment.rewards[:-1], dtype=np.float64),
+        terminations=last & terminal,
+        truncations=last & (not terminal),
+        infos={END_REASON_INFO: reason},
+    )
 
 
 def read_minari(dataset_id: str, root: str | Path | None = None) -> tuple[list[Segment], dict[str, Any]]:

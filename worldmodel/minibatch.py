@@ -25,7 +25,8 @@ import torch
 
 from worldmodel import distributed
 from worldmodel.data import Batch
-from worldmodel.model import Prediction, StateLoss, auxiliary_losses, state_loss
+from worldmodel.losses import StateLoss, auxiliary_losses, state_loss
+from worldmodel.model import Prediction
 
 
 @dataclass

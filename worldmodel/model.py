@@ -21,23 +21,22 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, get_args, get_type_hints
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from worldmodel.config import ConfigError
+from worldmodel.ensemble import BatchedGRU, EnsembleLinear
+from worldmodel.errors import ConfigError
+from worldmodel.ranges import bounded, check_ranges
 
 Kind = Literal["ensemble", "mc_dropout"]
 Backbone = Literal["shared", "independent"]
 Activation = Literal["elu", "relu", "silu"]
 Feedback = Literal["mean", "random_head", "per_head"]
-StateLoss = Literal["nll", "beta_nll", "mse"]
 
-_LOG_2PI = math.log(2.0 * math.pi)
 _ACTIVATIONS = {"elu": F.elu, "relu": F.relu, "silu": F.silu}
 
 
@@ -49,27 +48,27 @@ class ModelConfig:
     """``ensemble``: E prediction heads; ``mc_dropout``: one wider head with dropout active at inference."""
     backbone: Backbone = "shared"
     """``shared``: one GRU under all heads (paper); ``independent``: one GRU per member (ensemble only)."""
-    hidden_size: int = 256
+    hidden_size: int = bounded(256, low=1)
     """GRU hidden units per layer (H)."""
-    num_layers: int = 2
+    num_layers: int = bounded(2, low=1)
     """Stacked GRU layers."""
-    num_heads: int = 5
+    num_heads: int = bounded(5, low=1)
     """Ensemble members E (``kind="ensemble"``)."""
-    head_hidden: list[int] = field(default_factory=lambda: [256, 256])
+    head_hidden: list[int] = bounded([256, 256], low=1)
     """Hidden widths of each member's MLP head (before the MC-Dropout width factor)."""
     activation: Activation = "elu"
     """Activation of the MLP heads."""
-    dropout: float = 0.1
+    dropout: float = bounded(0.1, 0, 1, open_high=True)
     """MC-Dropout probability p after every hidden layer of the head (paper: 0.1, 0.4, 0.8)."""
-    dropout_passes: int = 10
+    dropout_passes: int = bounded(10, low=1)
     """MC-Dropout stochastic passes K, computed as one batch; ``num_members`` = K."""
-    dropout_width_factor: float | None = None
+    dropout_width_factor: float | None = bounded(None, low=0, open_low=True, none=True)
     """MC-Dropout head widths = round(factor * head_hidden). ``None``: the factor is solved so that the single
     head's parameter count matches ``num_heads`` ensemble heads (capacity match, paper Method); with the
     default sizes this gives widths 758 for 256 (factor ~2.96; hidden-hidden weights grow as factor^2)."""
-    min_log_std: float = -10.0
+    min_log_std: float = bounded(-10.0)
     """Soft lower bound of the predicted log-std (normalized units)."""
-    max_log_std: float = 2.0
+    max_log_std: float = bounded(2.0)
     """Soft upper bound of the predicted log-std: ``y = min + softplus(x - min)``, then ``max - softplus(max - y)``
     as in PETS/MBPO, so gradients never vanish at a bound. The result is below ``max`` and above
     ``min - exp(-(max - min))`` (the lower bound is exact up to 6e-6 with the defaults)."""
@@ -89,13 +88,8 @@ class ModelConfig:
                 raise ConfigError(
                     f"ModelConfig.{f.name}: expected one of {get_args(hints[f.name])}, got {getattr(self, f.name)!r}"
                 )
+        check_ranges(self, "model")
         checks = [
-            (self.hidden_size >= 1 and self.num_layers >= 1, "hidden_size and num_layers must be >= 1"),
-            (self.num_heads >= 1, "num_heads must be >= 1"),
-            (all(w >= 1 for w in self.head_hidden), f"head_hidden widths must be >= 1, got {self.head_hidden}"),
-            (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
-            (self.dropout_passes >= 1, "dropout_passes must be >= 1"),
-            (self.dropout_width_factor is None or self.dropout_width_factor > 0, "dropout_width_factor must be > 0"),
             (self.min_log_std < self.max_log_std, "min_log_std must be below max_log_std"),
             (
                 not (self.kind == "mc_dropout" and self.backbone == "independent"),
@@ -130,102 +124,6 @@ class Prediction:
     @property
     def num_members(self) -> int:
         return self.mean.shape[0]
-
-
-def ensemble_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
-    """Applies E affine maps at once.
-
-    Args:
-        x: Per-member input (E, N, I), or one input shared by all members (N, I) (a single mm).
-        weight: (E, I, O).
-        bias: (E, 1, O).
-
-    Returns:
-        (E, N, O).
-    """
-    if x.dim() == 2:
-        members, inputs, outputs = weight.shape
-        flat = x @ weight.transpose(0, 1).reshape(inputs, members * outputs)
-        return flat.view(-1, members, outputs).transpose(0, 1) + bias
-    return torch.baddbmm(bias, x, weight)
-
-
-def _init_uniform(tensor: Tensor, fan_in: int) -> None:
-    bound = 1.0 / math.sqrt(fan_in)
-    nn.init.uniform_(tensor, -bound, bound)
-
-
-class EnsembleLinear(nn.Module):
-    """E independent linear layers computed by one ``baddbmm`` (or one ``mm`` for a shared input)."""
-
-    def __init__(self, members: int, in_features: int, out_features: int) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(members, in_features, out_features))
-        self.bias = nn.Parameter(torch.empty(members, 1, out_features))
-        _init_uniform(self.weight, in_features)  # nn.Linear's default scale, drawn independently per member
-        _init_uniform(self.bias, in_features)
-
-    def forward(self, x: Tensor) -> Tensor:
-        """(E, N, I) or shared (N, I) -> (E, N, O)."""
-        return ensemble_linear(x, self.weight, self.bias)
-
-
-class BatchedGRU(nn.Module):
-    """E independent multi-layer GRUs (PyTorch gate equations) as batched matmuls; hidden (E, layers, B, H)."""
-
-    def __init__(self, members: int, input_size: int, hidden_size: int, num_layers: int) -> None:
-        super().__init__()
-        self.hidden_size = hidden_size
-        self.input_weights = nn.ParameterList()
-        self.input_biases = nn.ParameterList()
-        self.hidden_weights = nn.ParameterList()
-        self.hidden_biases = nn.ParameterList()
-        for layer in range(num_layers):
-            size_in = input_size if layer == 0 else hidden_size
-            for params, shape in (
-                (self.input_weights, (members, size_in, 3 * hidden_size)),
-                (self.input_biases, (members, 1, 3 * hidden_size)),
-                (self.hidden_weights, (members, hidden_size, 3 * hidden_size)),
-                (self.hidden_biases, (members, 1, 3 * hidden_size)),
-            ):
-                tensor = nn.Parameter(torch.empty(shape))
-                _init_uniform(tensor, hidden_size)  # nn.GRU's default init
-                params.append(tensor)
-
-    def _cell(self, layer: int, input_gates: Tensor, hidden: Tensor) -> Tensor:
-        hidden_gates = torch.baddbmm(self.hidden_biases[layer], hidden, self.hidden_weights[layer])
-        i_r, i_z, i_n = input_gates.chunk(3, dim=-1)
-        h_r, h_z, h_n = hidden_gates.chunk(3, dim=-1)
-        reset = torch.sigmoid(i_r + h_r)
-        update = torch.sigmoid(i_z + h_z)
-        candidate = torch.tanh(i_n + reset * h_n)
-        return candidate + update * (hidden - candidate)
-
-    def forward(self, x: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
-        """Runs a sequence.
-
-        Args:
-            x: Shared input (B, T, I) or per-member input (E, B, T, I).
-            hidden: (E, layers, B, H).
-
-        Returns:
-            Top-layer outputs (E, B, T, H) and the final hidden state (E, layers, B, H).
-        """
-        batch, steps = x.shape[-3], x.shape[-2]
-        layer_input = x.reshape(-1, x.shape[-1]) if x.dim() == 3 else x.flatten(1, 2)
-        finals = []
-        for layer in range(len(self.input_weights)):
-            # input projections of all T steps in one matmul; only the recurrence loops over time
-            gates = ensemble_linear(layer_input, self.input_weights[layer], self.input_biases[layer])
-            gates = gates.view(gates.shape[0], batch, steps, -1)
-            state = hidden[:, layer]
-            outputs = []
-            for t in range(steps):
-                state = self._cell(layer, gates[:, :, t], state)
-                outputs.append(state)
-            finals.append(state)
-            layer_input = torch.stack(outputs, dim=2).flatten(1, 2)
-        return layer_input.view(-1, batch, steps, self.hidden_size), torch.stack(finals, dim=1)
 
 
 def mc_dropout_width_factor(config: ModelConfig, input_size: int, output_size: int) -> float:
@@ -418,115 +316,3 @@ class WorldModel(nn.Module):
         start = 2 * d + int(self.has_termination)
         contacts = out[..., start:] if self.contact_dim else None
         return Prediction(mean, log_std, termination, contacts)
-
-
-def _mean_over_dims(values: Tensor, dims: Tensor | None) -> Tensor:
-    """(E, B, D) -> (E, B): mean over the state dims selected by the (D,) bool mask ``dims`` (all when None)."""
-    if dims is None:
-        return values.mean(dim=-1)
-    return (values * dims).sum(dim=-1) / dims.sum().clamp_min(1)
-
-
-def _weighted_mean(per_sample: Tensor, weights: Tensor | None) -> Tensor:
-    """per_sample (E, B) -> scalar: per-member weighted mean over B (bootstrap counts), then mean over E."""
-    if weights is None:
-        return per_sample.mean()
-    if weights.shape != per_sample.shape:
-        raise ValueError(
-            f"bootstrap weights: expected shape (E, B) = {tuple(per_sample.shape)}, got {tuple(weights.shape)}"
-        )
-    return ((per_sample * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1e-8)).mean()
-
-
-def gaussian_nll(
-    prediction: Prediction, target: Tensor, weights: Tensor | None = None, dims: Tensor | None = None
-) -> Tensor:
-    """Gaussian negative log-likelihood per state dim, ``0.5 * ((y - mu) / sigma)^2 + log sigma + 0.5 * log(2 pi)``.
-
-    Args:
-        prediction: Members (E, B, D).
-        target: Normalized target state. Shape: (B, D).
-        weights: Optional per-(member, sample) bootstrap weights (E, B).
-        dims: Optional (D,) bool mask of the state dims that count (the model's informative dims).
-
-    Returns:
-        Scalar: mean over D, weighted mean over B per member, mean over E.
-    """
-    z = (target - prediction.mean) * torch.exp(-prediction.log_std)
-    nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
-    return _weighted_mean(_mean_over_dims(nll, dims), weights)
-
-
-def beta_nll(
-    prediction: Prediction,
-    target: Tensor,
-    weights: Tensor | None = None,
-    dims: Tensor | None = None,
-    beta: float = 0.5,
-) -> Tensor:
-    """β-NLL (Seitzer et al., 2022): the Gaussian NLL per dim weighted by ``stop_grad(sigma^(2 beta))``.
-
-    With plain NLL the mean's gradient is scaled by 1/sigma^2, so dims the model finds nearly deterministic
-    (on Ant: contact forces that are zero almost always) shrink their sigma and dominate the gradient while the
-    means of the others barely move. beta = 0.5 balances the two; beta = 1 gives the mean the MSE gradient.
-    Reduced like :func:`gaussian_nll`.
-    """
-    z = (target - prediction.mean) * torch.exp(-prediction.log_std)
-    nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
-    weight = torch.exp(2.0 * beta * prediction.log_std).detach()
-    return _weighted_mean(_mean_over_dims(nll * weight, dims), weights)
-
-
-def mse(prediction: Prediction, target: Tensor, weights: Tensor | None = None, dims: Tensor | None = None) -> Tensor:
-    """Squared error of every member's mean, reduced like :func:`gaussian_nll`. target (B, D), weights (E, B)."""
-    return _weighted_mean(_mean_over_dims((target - prediction.mean).square(), dims), weights)
-
-
-def state_loss(
-    prediction: Prediction,
-    target: Tensor,
-    kind: StateLoss = "nll",
-    weights: Tensor | None = None,
-    dims: Tensor | None = None,
-) -> Tensor:
-    """The state term of one predicted step: :func:`gaussian_nll` (``nll``), :func:`beta_nll` or :func:`mse`.
-
-    Args:
-        prediction: Members (E, B, D).
-        target: Normalized target state (B, D).
-        kind: ``nll``, ``beta_nll`` (beta 0.5) or ``mse``.
-        weights: Optional bootstrap weights (E, B).
-        dims: Optional (D,) bool mask of the state dims that count.
-    """
-    if kind == "beta_nll":
-        return beta_nll(prediction, target, weights, dims)
-    return (gaussian_nll if kind == "nll" else mse)(prediction, target, weights, dims)
-
-
-def auxiliary_losses(
-    prediction: Prediction,
-    target_termination: Tensor | None = None,
-    target_contacts: Tensor | None = None,
-    weights: Tensor | None = None,
-) -> dict[str, Tensor]:
-    """Named auxiliary terms (BCE with logits, reduced like the state term) of one predicted step.
-
-    Args:
-        prediction: Members with ``termination_logit`` (E, B) and/or ``contact_logits`` (E, B, C).
-        target_termination: (B,) bool/float; used when the model has a termination head.
-        target_contacts: (B, C) in {0, 1}; used when the model has a contact head.
-        weights: Optional bootstrap weights (E, B).
-
-    Returns:
-        ``termination`` and/or ``contacts`` scalars, only for heads that exist and targets that are given.
-    """
-    losses = {}
-    if prediction.termination_logit is not None and target_termination is not None:
-        target = target_termination.to(prediction.termination_logit.dtype).expand_as(prediction.termination_logit)
-        bce = F.binary_cross_entropy_with_logits(prediction.termination_logit, target, reduction="none")
-        losses["termination"] = _weighted_mean(bce, weights)
-    if prediction.contact_logits is not None and target_contacts is not None:
-        target = target_contacts.to(prediction.contact_logits.dtype).expand_as(prediction.contact_logits)
-        bce = F.binary_cross_entropy_with_logits(prediction.contact_logits, target, reduction="none")
-        losses["contacts"] = _weighted_mean(bce.mean(dim=-1), weights)
-    return losses

@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
-from worldmodel.config import ConfigError
 from worldmodel.data import WindowData
+from worldmodel.errors import ConfigError
 from worldmodel.metrics import read_jsonl
 from worldmodel.model import Prediction, WorldModel
 from worldmodel.rollout import autoregressive_rollout

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from worldmodel.config import ConfigError
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_text
 from worldmodel.model import ModelConfig
 

@@ -16,141 +16,44 @@ Every iteration logs losses, executed rollout length, cumulative rollout steps (
 proxy: one per executed forecast step per iteration, averaged over the iteration's minibatches), training
 FLOPs (analytic, GRU-inclusive, history included; see :mod:`worldmodel.flops`), validation RMSE per
 forecast step, uncertainty per step and wall time. Checkpoints are self-contained and resume exactly.
+
+Parts: the schema (:mod:`worldmodel.train_config`), an iteration's sums (:mod:`worldmodel.tally`) and their
+divergence check (:mod:`worldmodel.divergence`), validation (:mod:`worldmodel.validation`), exact resume
+(:mod:`worldmodel.resume`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any
 
 import numpy as np
 import torch
 
 from worldmodel import distributed
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
-from worldmodel.config import ConfigError, changed_keys, to_dict
-from worldmodel.data import DataConfig, WindowData, load_splits
-from worldmodel.errors import NonFiniteTrainingError, name_some, nonfinite_parameters
-from worldmodel.evaluate import chunked, rollout_errors, subset
+from worldmodel.config import to_dict
+from worldmodel.data import WindowData, load_splits
+from worldmodel.divergence import check_finite
+from worldmodel.errors import ConfigError, NonFiniteTrainingError, name_some, nonfinite_parameters
+from worldmodel.evaluate import subset
 from worldmodel.flops import training_flops
-from worldmodel.horizon import HorizonSchedule, TrainingSchedule, TruncationConfig
-from worldmodel.io import (
-    atomic_torch_save,
-    atomic_write_json,
-    provenance,
-    resolve_device,
-    seed_everything,
-)
+from worldmodel.horizon import HorizonSchedule, IterationPlan, TrainingSchedule
+from worldmodel.io import atomic_torch_save, atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.lock import FolderLock
-from worldmodel.metrics import MetricLogger, drop_rows_after, read_jsonl
+from worldmodel.metrics import MetricLogger, drop_rows_after
 from worldmodel.minibatch import Minibatch, draw_minibatch
-from worldmodel.model import ModelConfig, Prediction, WorldModel
+from worldmodel.model import Prediction, WorldModel
+from worldmodel.resume import check_resumable, data_counts, restore_rng, rng_state
 from worldmodel.rollout import autoregressive_rollout
-from worldmodel.thresholds import estimator_key, lookup_threshold
-
-
-@dataclass
-class OptimConfig:
-    """Optimizer and minibatching."""
-
-    lr: float = 1e-3
-    """Adam learning rate."""
-    weight_decay: float = 0.0
-    """Adam weight decay."""
-    grad_clip: float = 1.0
-    """Global gradient-norm clip (finite, >= 0; 0 disables)."""
-    batch_size: int = 1024
-    """Windows per minibatch (B)."""
-    minibatches_per_iteration: int = 20
-    """Minibatches in one training iteration."""
-
-    def __post_init__(self) -> None:
-        for name in ("batch_size", "minibatches_per_iteration"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"optim.{name} must be >= 1, got {getattr(self, name)}")
-        limits = {"lr": self.lr > 0, "weight_decay": self.weight_decay >= 0, "grad_clip": self.grad_clip >= 0}
-        for name, ok in limits.items():
-            value = getattr(self, name)
-            if not (ok and math.isfinite(value)):
-                bound = "> 0" if name == "lr" else ">= 0"
-                raise ConfigError(f"optim.{name} must be a finite number {bound}, got {value}; fix the config")
-
-
-@dataclass
-class LossConfig:
-    """Loss terms; keys of the loss dict match these weights."""
-
-    state: Literal["nll", "beta_nll", "mse"] = "nll"
-    """Gaussian negative log-likelihood (true NLL, with the log-std terms), β-NLL (β = 0.5, the NLL weighted by
-    the detached variance^β so near-deterministic dims do not starve the others) or mean squared error."""
-    termination_weight: float = 1.0
-    """Weight of the termination head's BCE (when the dataset has termination)."""
-    contact_weight: float = 1.0
-    """Weight of the contact head's BCE (when the dataset has contacts)."""
-
-    def __post_init__(self) -> None:
-        for name in ("termination_weight", "contact_weight"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ConfigError(f"loss.{name} must be a finite number >= 0, got {value}; fix the config")
-
-
-@dataclass
-class LogConfig:
-    """Validation, logging and checkpoints."""
-
-    eval_interval: int = 1
-    """Validate every this many iterations (and at the last)."""
-    val_windows: int = 1024
-    """Validation windows evaluated (a fixed subset, the same every time); 0 = all."""
-    checkpoint_interval: int = 10
-    """Write ``checkpoint.pt`` every this many iterations (and at the last)."""
-    tensorboard: bool = True
-    """Write TensorBoard events beside ``metrics.jsonl``."""
-
-
-@dataclass
-class TrainConfig:
-    """A world-model training run: ``mopo train-wm --config configs/ant/wm.yaml --config configs/wm/adaptive.yaml``."""
-
-    RENAMED: ClassVar[dict[str, str]] = {"schedule": "truncation"}
-    """Old keys refused with a hint (:func:`worldmodel.config.from_dict`) and mapped in saved configs
-    (:func:`worldmodel.config.upgrade`)."""
-
-    data: DataConfig = field(default_factory=DataConfig)
-    """Dataset, split, windows and normalization."""
-    model: ModelConfig = field(default_factory=ModelConfig)
-    """Network and uncertainty estimator."""
-    truncation: TruncationConfig = field(default_factory=TruncationConfig)
-    """Rollout truncation: warm-up phases and the main phase's mode (fixed, adaptive, scripted, rwmu)."""
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    """Optimizer and minibatching."""
-    loss: LossConfig = field(default_factory=LossConfig)
-    """Loss terms."""
-    log: LogConfig = field(default_factory=LogConfig)
-    """Validation, logging and checkpoints."""
-    run_dir: str = "runs/wm"
-    """Output folder: checkpoint.pt, metrics.jsonl, TensorBoard events, calibration.json."""
-    seed: int = 0
-    """Seeds every random generator of the run (bootstrap, minibatches, init, dropout)."""
-    device: str = "auto"
-    """``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``."""
-    torch_threads: int = 0
-    """CPU threads for torch (``torch.set_num_threads``); 0 keeps torch's default."""
-
-    def __post_init__(self) -> None:
-        if self.torch_threads < 0:
-            raise ConfigError(f"torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
-
-
-RESUMABLE_CHANGES = ("run_dir", "device", "log.", "truncation.iterations")
-"""Config keys that may differ between a checkpoint and the run resuming it."""
+from worldmodel.tally import IterationTally
+from worldmodel.thresholds import estimator_key
+from worldmodel.train_config import TrainConfig, resolve_schedule
+from worldmodel.validation import validation_metrics
 
 ProgressCallback = Callable[[dict[str, Any]], None]
 
@@ -226,6 +129,7 @@ class Trainer:
     def _minibatch_loss(
         self, windows: WindowData, minibatch: Minibatch, schedule: HorizonSchedule, record: bool
     ) -> tuple[dict[str, torch.Tensor], int, list[float]]:
+        """Loss terms (means over the executed steps), executed steps and per-step uncertainty of one minibatch."""
         batch = windows.batch(minibatch.ids)
         terms: dict[str, list[torch.Tensor]] = {}
 
@@ -259,50 +163,62 @@ class Trainer:
         """Runs one iteration (minibatches, then validation when due) and returns its metrics."""
         start = time.perf_counter()
         plan = self.schedule.plan(self.iteration)
+        tally = self._train_minibatches(plan)
+        metrics = self._close_iteration(plan, tally)
+        last = self.iteration == self.schedule.total_iterations
+        if self.iteration % self.config.log.eval_interval == 0 or last:
+            metrics.update(distributed.run_on_main(self.validate))
+        self.elapsed_seconds += time.perf_counter() - start
+        metrics["world_model/wall_time_s"] = self.elapsed_seconds
+        return metrics
+
+    def _train_minibatches(self, plan: IterationPlan) -> IterationTally:
+        """One optimizer step per minibatch of the iteration; returns what they add up to."""
         horizon = plan.horizon
         record = horizon.needs_uncertainty or plan.phase == "warmup_full"
         self.model.train()
-        executed, loss_sums = [], {}
-        step_uncertainty = np.zeros(self.config.data.forecast)
-        step_counts = np.zeros(self.config.data.forecast)
-        history = self.config.data.history
-        batch_size = self.config.optim.batch_size
-        flops = 0.0
+        history, batch_size = self.config.data.history, self.config.optim.batch_size
         counts = self.bootstrap_counts if plan.bootstrap else None
-        first_nonfinite: torch.Tensor | None = None
-        for index in range(self.config.optim.minibatches_per_iteration):
+        tally = IterationTally(self.config.data.forecast)
+        for _ in range(self.config.optim.minibatches_per_iteration):
             minibatch = draw_minibatch(self.generator, self.train_windows.num_windows, batch_size, counts)
             losses, steps, uncertainty = self._minibatch_loss(self.train_windows, minibatch, horizon, record)
             weighted = torch.stack([self._loss_weight(name) * value for name, value in losses.items()])
-            first_nonfinite = _mark_nonfinite(first_nonfinite, weighted.detach(), index)
-            total = weighted.sum()
-            self.optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            distributed.all_reduce_gradients(self.model.parameters())  # each shard's loss is its part of the sum
-            if self.config.optim.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip)
-            self.optimizer.step()
-            executed.append(steps)
-            for name, value in losses.items():
-                loss_sums[name] = loss_sums.get(name, 0.0) + value.detach()  # summed on the device, read once
-            step_uncertainty[: len(uncertainty)] += uncertainty
-            step_counts[: len(uncertainty)] += 1
-            flops += training_flops(self.model, batch_size, history, steps)
-        count = len(executed)
-        rollout_length = float(np.mean(executed))
+            self._optimizer_step(weighted.sum())
+            flops = training_flops(self.model, batch_size, history, steps)
+            tally.add(losses, weighted.detach(), steps, uncertainty, flops)
+        return tally
+
+    def _optimizer_step(self, total: torch.Tensor) -> None:
+        """Backward pass of the minibatch's weighted loss, gradients summed over processes, clip, Adam step."""
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        distributed.all_reduce_gradients(self.model.parameters())  # each shard's loss is its part of the sum
+        if self.config.optim.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip)
+        self.optimizer.step()
+
+    def _close_iteration(self, plan: IterationPlan, tally: IterationTally) -> dict[str, float]:
+        """Advances the counters and the iteration, stops a diverged run, and returns the training metrics.
+
+        Raises:
+            NonFiniteTrainingError: If a weighted loss term or a parameter is NaN or infinite.
+        """
+        rollout_length = tally.rollout_length
         self.rollout_lengths.append(rollout_length)
         self.cumulative_rollout_steps += rollout_length
-        self.cumulative_flops += flops
-        mean_uncertainty = np.divide(
-            step_uncertainty, step_counts, out=np.full_like(step_uncertainty, np.nan), where=step_counts > 0
-        )
+        self.cumulative_flops += tally.flops
+        mean_uncertainty = tally.mean_uncertainty()
         if plan.phase == "warmup_full":
             self.warmup_uncertainty.append(mean_uncertainty.tolist())
         self.iteration += 1
-        summed = distributed.all_reduce_sum(torch.stack(list(loss_sums.values()))).tolist()  # adds the shards' parts
-        assert first_nonfinite is not None  # minibatches_per_iteration >= 1
-        self._check_finite(dict(zip(loss_sums, summed, strict=True)), first_nonfinite)
-        metrics = {f"world_model/loss_{name}": value / count for name, value in zip(loss_sums, summed, strict=True)}
+        summed = distributed.all_reduce_sum(torch.stack(list(tally.loss_sums.values())))  # adds the shards' parts
+        loss_sums = dict(zip(tally.loss_sums, summed.tolist(), strict=True))
+        assert tally.first_nonfinite is not None  # minibatches_per_iteration >= 1
+        weights = {name: self._loss_weight(name) for name in loss_sums}
+        minibatches, checkpoint = self.config.optim.minibatches_per_iteration, self.run_dir / "checkpoint.pt"
+        check_finite(self.model, self.iteration, loss_sums, weights, tally.first_nonfinite, minibatches, checkpoint)
+        metrics = {f"world_model/loss_{name}": value / len(tally.executed) for name, value in loss_sums.items()}
         metrics.update(
             {
                 "world_model/rollout_length": rollout_length,
@@ -312,75 +228,14 @@ class Trainer:
             }
         )
         for step in range(len(mean_uncertainty)):
-            if step_counts[step] > 0:
+            if tally.step_counts[step] > 0:
                 metrics[f"world_model/train_epistemic/step_{step + 1:02d}"] = mean_uncertainty[step]
-        last = self.iteration == self.schedule.total_iterations
-        if self.iteration % self.config.log.eval_interval == 0 or last:
-            metrics.update(distributed.run_on_main(self.validate))
-        self.elapsed_seconds += time.perf_counter() - start
-        metrics["world_model/wall_time_s"] = self.elapsed_seconds
         return metrics
-
-    def _check_finite(self, loss_sums: dict[str, float], first_nonfinite: torch.Tensor) -> None:
-        """Stops the run before anything of this iteration is logged or saved when a weighted loss term or a
-        parameter is NaN or infinite.
-
-        Args:
-            loss_sums: Each term's unweighted loss summed over the iteration (all processes).
-            first_nonfinite: Per term (same order), the first minibatch (this process) at which its weighted value
-                was non-finite, -1 where never. Shape: (K,) int64.
-
-        Raises:
-            NonFiniteTrainingError: Naming the iteration, the terms (earliest first) and the parameters.
-        """
-        weights = {name: self._loss_weight(name) for name in loss_sums}
-        bad_terms = [name for name, value in loss_sums.items() if not math.isfinite(weights[name] * value)]
-        bad_params = nonfinite_parameters(self.model)
-        if not bad_terms and not bad_params:
-            return
-        first = dict(zip(loss_sums, first_nonfinite.tolist(), strict=True))
-        minibatches = self.config.optim.minibatches_per_iteration
-        bad_terms.sort(key=lambda name: first[name] if first[name] >= 0 else minibatches)
-        described = []
-        for name in bad_terms:
-            text = f"world_model/loss_{name}"
-            if not math.isfinite(weights[name]):
-                text += f" (weight {weights[name]})"
-            if first[name] >= 0:
-                text += f" from minibatch {first[name] + 1} of {minibatches}"
-            described.append(text)
-        found = [f"non-finite {', '.join(described)}"] if described else []
-        if bad_params:
-            found.append(f"non-finite parameters {name_some(bad_params)}")
-        raise NonFiniteTrainingError(
-            f"world-model training diverged at iteration {self.iteration}: {'; '.join(found)}; nothing of it was "
-            f"written and {self._last_checkpoint_text()}; lower optim.lr or check optim.weight_decay, "
-            "optim.grad_clip and the loss weights, then train into a new run_dir"
-        )
-
-    def _last_checkpoint_text(self) -> str:
-        path = self.run_dir / "checkpoint.pt"
-        return f"the last good checkpoint {path} is kept" if path.exists() else f"{path} was never written"
 
     def validate(self) -> dict[str, float]:
         """Validation RMSE (normalized units) and uncertainty per forecast step, full horizon, no truncation."""
-        history, horizon = self.config.data.history, self.config.data.forecast
-        batches = (self.val_windows.batch(ids) for ids in chunked(self.val_ids, self.config.optim.batch_size))
-        # Validation draws (dropout masks, random-head feedback) must not move the training RNG stream, or a
-        # run resumed with another log.eval_interval would no longer continue as if never stopped.
-        devices = [self.device] if self.device.type == "cuda" else []
-        with torch.random.fork_rng(devices=devices):
-            errors = rollout_errors(self.model, batches, history, horizon, self.dataset.meta.layout)
-        metrics = {
-            "world_model/val_rmse_mean": float(errors.rmse.mean()),
-            "world_model/val_rmse_last": float(errors.rmse[-1]),
-            "world_model/val_epistemic_mean": float(errors.epistemic.mean()),
-        }
-        for step in range(horizon):
-            metrics[f"world_model/val_rmse/step_{step + 1:02d}"] = float(errors.rmse[step])
-            metrics[f"world_model/val_epistemic/step_{step + 1:02d}"] = float(errors.epistemic[step])
-            metrics[f"world_model/val_aleatoric/step_{step + 1:02d}"] = float(errors.aleatoric[step])
-        return metrics
+        data, batch_size, layout = self.config.data, self.config.optim.batch_size, self.dataset.meta.layout
+        return validation_metrics(self.model, self.val_windows, self.val_ids, data, batch_size, layout, self.device)
 
     # ----------------------------------------------------------------------------------------------------
     # the run
@@ -468,22 +323,19 @@ class Trainer:
     # checkpoints
 
     def state_dict(self) -> dict[str, Any]:
+        """The checkpoint: model, optimizer, RNG states and counters, with the config and data it needs."""
         return {
             "format": CHECKPOINT_FORMAT,
             "config": to_dict(self.config),
             "model_config": to_dict(self.config.model),
             "model": self.model.state_dict(),
             "normalizer": self.normalizer.state_dict(),
-            "data_counts": {"segments": self.dataset.num_segments, "rows": self.dataset.num_rows},
+            "data_counts": data_counts(self.dataset),
             "resolved_schedule": to_dict(self.schedule.config),
             "dataset_meta": dataclasses.asdict(self.dataset.meta),
             "iteration": self.iteration,
             "optimizer": self.optimizer.state_dict(),
-            "rng": {
-                "generator": self.generator.get_state(),
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-            },
+            "rng": rng_state(self.generator),
             "counters": {
                 "cumulative_rollout_steps": self.cumulative_rollout_steps,
                 "cumulative_flops": self.cumulative_flops,
@@ -531,25 +383,7 @@ class Trainer:
         if not path.exists():
             return False
         state = load_checkpoint(path, self.device)
-        check_checkpoint_fits(state, self.dataset.meta, str(path))
-        changed = changed_keys(state["config"], to_dict(self.config), RESUMABLE_CHANGES)
-        if changed:
-            raise ConfigError(
-                f"{path} was written with a different config (changed: {changed}); "
-                "use a new run_dir or the same config to resume"
-            )
-        counts = {"segments": self.dataset.num_segments, "rows": self.dataset.num_rows}
-        if state["data_counts"] != counts:
-            raise ConfigError(
-                f"{path} was trained on {state['data_counts']} of {self.config.data.path} but it now holds {counts}; "
-                "the split and normalization would change, so start a new run_dir"
-            )
-        resolved = changed_keys(state["resolved_schedule"], to_dict(self.schedule.config), ("iterations",))
-        if resolved:
-            raise ConfigError(
-                f"{path}: the schedule it trained with differs in {resolved} (e.g. an edited threshold_file); "
-                "restore it or start a new run_dir"
-            )
+        check_resumable(state, path, self.config, self.dataset, self.schedule.config)
         self.load_state_dict(state, str(path))
         return True
 
@@ -559,10 +393,7 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.iteration = int(state["iteration"])
-        self.generator.set_state(state["rng"]["generator"])
-        torch.set_rng_state(state["rng"]["torch"])
-        if state["rng"]["cuda"] is not None and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+        restore_rng(state["rng"], self.generator)
         distributed.decorrelate_rng(self.config.seed, self.iteration)
         counters = state["counters"]
         self.cumulative_rollout_steps = counters["cumulative_rollout_steps"]
@@ -570,67 +401,3 @@ class Trainer:
         self.elapsed_seconds = counters["elapsed_seconds"]
         self.warmup_uncertainty = [list(row) for row in state["warmup_uncertainty"]]
         self.rollout_lengths = list(state["rollout_lengths"])
-
-
-def _mark_nonfinite(first: torch.Tensor | None, weighted: torch.Tensor, index: int) -> torch.Tensor:
-    """Per loss term, the first minibatch index with a non-finite weighted value, -1 where none yet (on the
-    device: no host synchronisation per minibatch). Shapes: ``first`` (K,) int64 or None, ``weighted`` (K,)."""
-    if first is None:
-        first = torch.full(weighted.shape, -1, dtype=torch.long, device=weighted.device)
-    return torch.where(~torch.isfinite(weighted) & (first < 0), index, first)
-
-
-def resolve_schedule(config: TrainConfig) -> TruncationConfig:
-    """The schedule with what it refers to filled in: the adaptive threshold and a scripted recording.
-
-    Raises:
-        ConfigError: If an adaptive run has no threshold or a scripted run no recording.
-    """
-    schedule = config.truncation
-    if schedule.mode == "adaptive" and schedule.threshold is None:
-        schedule = dataclasses.replace(schedule, threshold=resolve_threshold(config))
-    if schedule.mode == "scripted" and not schedule.scripted_lengths:
-        if schedule.scripted_from is None:
-            raise ConfigError(
-                "truncation.mode=scripted needs truncation.scripted_lengths=[...] or "
-                "truncation.scripted_from=<run folder>"
-            )
-        schedule = dataclasses.replace(schedule, scripted_lengths=recorded_lengths(schedule.scripted_from))
-    return schedule
-
-
-def recorded_lengths(run_dir: str | Path) -> list[int]:
-    """Per-iteration executed rollout lengths of a finished run, rounded to whole steps.
-
-    Raises:
-        ConfigError: If the run has no ``metrics.jsonl`` with rollout lengths.
-    """
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
-        raise ConfigError(f"truncation.scripted_from: {path} does not exist; point it at a finished train-wm run")
-    rows = sorted(read_jsonl(path), key=lambda row: row["step"])
-    lengths = [max(1, round(row["world_model/rollout_length"])) for row in rows if "world_model/rollout_length" in row]
-    if not lengths:
-        raise ConfigError(f"truncation.scripted_from: {path} holds no world_model/rollout_length rows")
-    return lengths
-
-
-def resolve_threshold(config: TrainConfig) -> float:
-    """The adaptive threshold T: ``truncation.threshold``, else the frozen one in ``truncation.threshold_file``.
-
-    The file's entry must come from the task and state layout of ``data.path`` (a warning where only the
-    dataset differs; see :func:`~worldmodel.thresholds.check_source`).
-
-    Raises:
-        ConfigError: If neither is set, the file lacks this estimator's anchor, or it was calibrated on another
-            task or state layout.
-    """
-    schedule = config.truncation
-    if schedule.threshold is not None:
-        return schedule.threshold
-    if schedule.threshold_file is None:
-        raise ConfigError(
-            "truncation.mode=adaptive needs a threshold T: set truncation.threshold=<value> or "
-            "truncation.threshold_file=<thresholds.yaml written by mopo calibrate> (with truncation.anchor=k)"
-        )
-    return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor, config.data.path)

@@ -1,4 +1,4 @@
-# MOPO-PPO in an ANYmal-D world model at paper scale (GPU): 4096 imagined envs, 160-step imagination horizon,
+# MOPO-PPO in an ANYmal-D world model at paper scale (GPU): 4096 imagined envs, 160-step imagined episodes,
 # reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (lambda and u_ref: configs/README.md).
 # Velocity commands are not in the dataset: the imagination draws them per env and resamples them every 10 s
 # (the task context, envs/anymal.py); contacts for the reward come from the model's contact head.
@@ -8,7 +8,7 @@
 world_model: runs/wm/anymal_adaptive
 imagination:
   num_envs: 4096
-  horizon: 160
+  episode_length: 160
   penalty_lambda: 1.0
   penalty: reward_scaled   # lambda * r_scale * u / u_ref: lambda = 1 costs one std of the data's step reward at u_ref (RESULTS.md, claim 14)
   uncertainty: disagreement

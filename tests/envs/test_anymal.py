@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.anymal import CONTACT_NAMES, DEFAULT_JOINT_POS, JOINT_NAMES, REWARD_WEIGHTS, AnymalContext, AnymalTask
+from envs.anymal import REWARD_WEIGHTS, AnymalContext, AnymalTask
+from envs.anymal_physics import CONTACT_NAMES, DEFAULT_JOINT_POS, JOINT_NAMES
 from envs.batched_sim import BatchedSim
 from envs.collect import CollectConfig, collect
 from worldmodel.config import load_config

@@ -11,8 +11,10 @@ import torch
 
 from envs import make_task
 from envs.collect import CollectConfig, CollectProgress, collect
-from worldmodel.config import ConfigError, load_config
-from worldmodel.dataset import EndReason, TrajectoryDataset
+from worldmodel.config import load_config
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import EndReason
+from worldmodel.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "ant"
 
@@ -96,9 +98,7 @@ def test_end_reasons_and_rewards_agree_with_the_stream(collection) -> None:
     # behaviour.jsonl averages the same rewards per iteration (equal step counts), computed from the live stream.
     steps = [json.loads(line)["mean_step_reward"] for line in (out / "behaviour.jsonl").read_text().splitlines()]
     stored = np.delete(dataset.rewards, last).astype(np.float64)
-    assert (
-        abs(stored.mean() - np.mean(steps)) < 1e-5
-    )  # float32 storage of rewards of ~1
+    assert abs(stored.mean() - np.mean(steps)) < 1e-5  # float32 storage of rewards of ~1
 
 
 def test_same_seed_same_dataset_and_refusal_to_overwrite(collection, tmp_path: Path) -> None:
@@ -115,9 +115,9 @@ def test_same_seed_same_dataset_and_refusal_to_overwrite(collection, tmp_path: P
 @pytest.mark.parametrize(
     "changes, message",
     [
-        ({"num_envs": 0}, "num_envs: must be >= 1"),
-        ({"iterations": 0}, "iterations: must be >= 1"),
-        ({"max_segment_length": 1}, "max_segment_length: must be >= 2"),
+        ({"num_envs": 0}, "num_envs must be an integer >= 1, got 0"),
+        ({"iterations": 0}, "iterations must be an integer >= 1, got 0"),
+        ({"max_segment_length": 1}, "max_segment_length must be an integer >= 2, got 1"),
         ({"task": "nope"}, "unknown task 'nope'"),
         ({"torch_threads": -1}, "torch_threads"),
     ],

@@ -11,8 +11,10 @@ import pytest
 from envs.collect import CollectConfig, collect
 from envs.dataset_io import ExportConfig, ImportConfig, export_dataset, import_dataset
 from tests.worldmodel.test_trainer import TINY
-from worldmodel.config import ConfigError, load_config
-from worldmodel.dataset import DatasetError, TrajectoryDataset
+from worldmodel.config import load_config
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError
+from worldmodel.errors import ConfigError
 
 COLUMNS = ("segment_lengths", "states", "actions", "rewards", "terminated", "segment_end_reasons")
 
@@ -112,7 +114,8 @@ def minari_ant_dataset(root: Path, dataset_id: str, steps: int, **env_options: o
 
 
 def test_minari_ant_v5_imports_as_ant27_and_trains_a_world_model(tmp_path: Path) -> None:
-    from worldmodel.trainer import TrainConfig, Trainer
+    from worldmodel.train_config import TrainConfig
+    from worldmodel.trainer import Trainer
 
     root = tmp_path / "minari"
     ends = minari_ant_dataset(root, "test/ant-random-v0", 300, include_cfrc_ext_in_observation=False)

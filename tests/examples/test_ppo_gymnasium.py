@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from worldmodel.config import load_config
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "ppo_gymnasium.py"
 IMAGINATION_OPTIONS = (

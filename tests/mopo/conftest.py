@@ -12,12 +12,14 @@ import torch
 from envs import make_task
 from envs.collect import CollectConfig, collect
 from envs.task import Task
-from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import to_dict
-from worldmodel.data import DataConfig, Normalizer, WindowData, split_segments
+from worldmodel.data import DataConfig, WindowData, split_segments
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.normalizer import Normalizer
 
 HISTORY = 32
 
@@ -81,7 +83,7 @@ def make_env(world_model: LoadedWorldModel, task: Task, train_windows: WindowDat
     """``make_env(model=None, **config_changes)``: a small CPU ImaginationEnv (8 envs, history 32)."""
 
     def build(model: LoadedWorldModel | None = None, **changes: object) -> ImaginationEnv:
-        fields: dict[str, object] = dict(num_envs=8, horizon=20, history=HISTORY, device="cpu", seed=0)
+        fields: dict[str, object] = dict(num_envs=8, episode_length=20, history=HISTORY, device="cpu", seed=0)
         fields.update(changes)
         config = ImaginationConfig(**fields)  # type: ignore[arg-type]  # test helper; the dataclass validates
         return ImaginationEnv(config, model or world_model, task, train_windows)

@@ -16,19 +16,23 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.anymal import CONTACT_NAMES, AnymalContext
+from envs.anymal import AnymalContext
+from envs.anymal_physics import CONTACT_NAMES
 from envs.collect import CollectConfig, collect
 from envs.task import Task
 from mopo.dynamics import ImaginationData, load_imagination_data
-from mopo.evaluate import SimEvalConfig, SimEvaluator
-from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
+from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from mopo.starts import start_rows
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
-from worldmodel.config import ConfigError, to_dict
-from worldmodel.data import DataConfig, Normalizer, WindowData, split_segments
+from worldmodel.config import to_dict
+from worldmodel.data import DataConfig, WindowData, split_segments
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_torch_save
 from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.normalizer import Normalizer
 
 HISTORY = 16
 FEET = [i for i, name in enumerate(CONTACT_NAMES) if name.endswith("_FOOT")]
@@ -89,7 +93,7 @@ def anymal_checkpoint(anymal_world_model: LoadedWorldModel, tmp_path_factory: py
 
 
 def make_env(world_model: LoadedWorldModel, task: Task, windows: WindowData, **changes: object) -> ImaginationEnv:
-    fields: dict[str, object] = dict(num_envs=6, horizon=20, history=HISTORY, device="cpu", termination="either")
+    fields: dict[str, object] = dict(num_envs=6, episode_length=20, history=HISTORY, device="cpu", termination="either")
     fields.update(changes)
     return ImaginationEnv(ImaginationConfig(**fields), world_model, task, windows)  # type: ignore[arg-type]
 

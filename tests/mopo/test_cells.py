@@ -16,7 +16,8 @@ from mopo.cells import CellJob, CellsConfig, CellsFailedError, run_cells
 from mopo.compare import CompareConfig, run_compare
 from mopo.sweep import load_sweep_config, run_sweep
 from tests.mopo import test_compare, test_sweep
-from worldmodel.config import ConfigError, load_config
+from worldmodel.config import load_config
+from worldmodel.errors import ConfigError
 
 ray = pytest.importorskip("ray")
 sweep_overrides = test_sweep.sweep_overrides

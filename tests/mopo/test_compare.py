@@ -14,7 +14,8 @@ from mopo.cli import main
 from mopo.compare import CompareConfig, first_reaching, reach, run_compare
 from mopo.compare_summary import markdown_table, summarize, verdict
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
-from worldmodel.config import ConfigError, load_config, parse_overrides
+from worldmodel.config import load_config, parse_overrides
+from worldmodel.errors import ConfigError
 
 
 def _row(step: int, val: float | None, steps: float, flops: float, wall: float) -> dict:

@@ -9,7 +9,8 @@ import torch
 from envs import make_task
 from envs.task import Task
 from mopo.dynamics import SimulatorBackend
-from worldmodel.data import Batch, Normalizer
+from worldmodel.data import Batch
+from worldmodel.normalizer import Normalizer
 
 NUM_ENVS, HISTORY, HORIZON = 4, 3, 8
 

@@ -11,24 +11,20 @@ import numpy as np
 import pytest
 import torch
 
+from mopo.backend_comparison import Rollout, compare
+from mopo.behaviour import behaviour_at_starts
 from mopo.dynamics import ImaginationData, load_imagination_data
-from mopo.evaluate import (
-    EvaluateConfig,
-    Rollout,
-    SimEvalConfig,
-    SimEvaluator,
-    behaviour_at_starts,
-    compare,
-    evaluate_policy,
-    load_evaluate_config,
-    load_policy,
-)
-from mopo.imagination import ImaginationConfig
+from mopo.evaluate import EvaluateConfig, evaluate_policy, load_evaluate_config
+from mopo.imagination_config import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty
+from mopo.policy_file import load_policy
+from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from tests.worldmodel.test_dataset import make_meta, make_segment
-from worldmodel.config import ConfigError
-from worldmodel.data import Normalizer
-from worldmodel.dataset import DatasetWriter, EndReason, TrajectoryDataset
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import EndReason
+from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.errors import ConfigError
+from worldmodel.normalizer import Normalizer
 from worldmodel.reference import ReferenceUncertainty
 from worldmodel.uncertainty import UNITS
 
@@ -146,7 +142,7 @@ def test_compare_masks_steps_after_either_side_terminates(task) -> None:
 def test_lambda_alias_and_bad_input(tmp_path) -> None:
     config = load_evaluate_config(None, ["lambda=2", "eval.horizon=8"])
     assert config.imagination.penalty_lambda == 2.0 and config.eval.horizon == 8
-    with pytest.raises(ConfigError, match="λ must be a finite number >= 0"):
+    with pytest.raises(ConfigError, match=r"imagination\.penalty_lambda must be a finite number >= 0, got -1"):
         load_evaluate_config(None, ["lambda=-1"])
     with pytest.raises(ConfigError, match="disagree"):
         load_evaluate_config(None, ["lambda=1", "imagination.penalty_lambda=2"])
@@ -154,7 +150,7 @@ def test_lambda_alias_and_bad_input(tmp_path) -> None:
         evaluate_policy(EvaluateConfig())
     with pytest.raises(ConfigError, match="does not exist"):
         load_policy(tmp_path / "missing")
-    with pytest.raises(ConfigError, match="num_starts and horizon"):
+    with pytest.raises(ConfigError, match=r"eval\.horizon must be an integer >= 1, got 0"):
         SimEvalConfig(horizon=0)
 
 

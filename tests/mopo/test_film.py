@@ -14,7 +14,7 @@ import torch
 from PIL import Image
 
 from envs import make_task
-from envs.anymal import DEFAULT_JOINT_POS, quat_to_matrix, quaternion_from_roll_pitch, roll_pitch_from_gravity
+from envs.anymal_physics import DEFAULT_JOINT_POS, quat_to_matrix, quaternion_from_roll_pitch, roll_pitch_from_gravity
 from mopo.film import LABEL_HEIGHT, offscreen_rendering_available, strip_figure
 from tests.mopo import test_anymal_imagination as shared
 

@@ -16,8 +16,8 @@ from mopo.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
 
 
 def identity_vector_env(make_env, model, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> ImaginationVectorEnv:
-    """4 envs of the identity model (no terminations), horizon 3."""
-    return ImaginationVectorEnv(make_env(model=model, num_envs=4, horizon=3, range_margin=math.inf), mode)
+    """4 envs of the identity model (no terminations), episode length 3."""
+    return ImaginationVectorEnv(make_env(model=model, num_envs=4, episode_length=3, range_margin=math.inf), mode)
 
 
 def test_vector_env_api_same_step(make_env, identity_world_model) -> None:
@@ -45,7 +45,7 @@ def test_vector_env_api_same_step(make_env, identity_world_model) -> None:
             assert np.array_equal(infos["_final_obs"], done) and np.array_equal(infos["_final_info"], done)
             assert all((o is None) != d for o, d in zip(infos["final_obs"], done, strict=True))
             assert infos["final_info"]["_uncertainty"].tolist() == done.tolist()
-    assert truncations.all() and not terminations.any() and infos["_final_obs"].all()  # time-out at horizon 3
+    assert truncations.all() and not terminations.any() and infos["_final_obs"].all()  # time-out at episode length 3
     assert "uncertainty" not in infos  # every env reset: no top-level step info, as SyncVectorEnv
     with pytest.raises(ValueError, match="only the option reset_mask"):
         env.reset(options={"env_ids": [0]})
@@ -69,7 +69,7 @@ def test_next_step_autoreset(make_env, identity_world_model) -> None:
 
 
 def test_gymnasium_vector_wrappers_run(make_env, world_model) -> None:
-    vector_env = ImaginationVectorEnv(make_env(model=world_model, num_envs=4, horizon=3))
+    vector_env = ImaginationVectorEnv(make_env(model=world_model, num_envs=4, episode_length=3))
     env = gymnasium.wrappers.vector.RecordEpisodeStatistics(vector_env)
     env = gymnasium.wrappers.vector.NormalizeObservation(gymnasium.wrappers.vector.ClipAction(env))
     env.reset(seed=0)
@@ -89,7 +89,7 @@ def test_single_env_view_passes_check_env(make_env, identity_world_model) -> Non
         warnings.simplefilter("error")  # any gymnasium checker warning fails the test
         check_env(env, skip_render_check=True)
     start, _ = env.reset(seed=2)
-    for _ in range(20):  # horizon 20: the last step times out
+    for _ in range(20):  # episode length 20: the last step times out
         obs, reward, terminated, truncated, info = env.step(np.zeros(8, dtype=np.float32))
     assert truncated and not terminated and isinstance(reward, float)
     assert set(info) == {"raw_reward", "penalty", "uncertainty"} and info["uncertainty"].dtype == np.float32

@@ -2,7 +2,7 @@
 
 The reference is a real ``SyncVectorEnv`` over four one-env imaginations (``ImaginationSingleEnv``); the adapter
 is one four-env imagination. Both use the identity world model (every member predicts the current state: no
-terminations, no range exits) with horizon 3, so the episode structure is known: only time-outs, every 3 steps.
+terminations, no range exits) with episode length 3, so the episode structure is known: only time-outs, every 3 steps.
 A partial reset after the first step staggers the episodes (envs 0 and 1 restart, 2 and 3 run on), so that each
 step where episodes end has finished and running envs at once. At every step both must return the same info keys,
 the same masks, the same dtypes and shapes and the same layout of ``final_obs`` / ``final_info``, under gymnasium's
@@ -42,7 +42,7 @@ def layout(value: Any) -> Any:
 
 def pair(make_env, model, mode: AutoresetMode) -> tuple[VectorEnv, VectorEnv]:
     """(reference SyncVectorEnv, adapter), reset, stepped once and partially reset, then wrapped for statistics."""
-    config = dict(model=model, horizon=HORIZON, range_margin=math.inf)
+    config = dict(model=model, episode_length=HORIZON, range_margin=math.inf)
     single = [lambda i=i: ImaginationSingleEnv(make_env(num_envs=1, seed=i, **config)) for i in range(NUM_ENVS)]
     reference = SyncVectorEnv(single, autoreset_mode=mode)
     adapter = ImaginationVectorEnv(make_env(num_envs=NUM_ENVS, **config), mode)
@@ -119,7 +119,7 @@ def test_same_step_done_infos(make_env, identity_world_model) -> None:
 
 def test_disabled_needs_a_partial_reset(make_env, identity_world_model) -> None:
     env = ImaginationVectorEnv(
-        make_env(model=identity_world_model, num_envs=NUM_ENVS, horizon=2, range_margin=math.inf), "Disabled"
+        make_env(model=identity_world_model, num_envs=NUM_ENVS, episode_length=2, range_margin=math.inf), "Disabled"
     )
     assert env.metadata["autoreset_mode"] is AutoresetMode.DISABLED
     first, _ = env.reset(seed=3)

@@ -13,8 +13,12 @@ from tensordict import TensorDict
 
 from envs.collect import CollectConfig, runner_config
 from mopo.episodes import END_CAUSES
-from mopo.imagination import ImaginationConfig, ImaginationEnv, make_imagination_env
-from worldmodel.config import ConfigError
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
+from mopo.imagination_factory import make_imagination_env
+from mopo.mopo_config import MopoConfig
+from worldmodel.config import from_dict, load_config, to_dict, upgrade
+from worldmodel.errors import ConfigError
 
 
 def random_actions(env: ImaginationEnv, seed: int = 0) -> torch.Tensor:
@@ -56,7 +60,7 @@ def test_shapes_dtypes_and_describe(make_env) -> None:
     # a random-weight model records no threshold or validation metrics: u_ref is measured on its windows
     assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured"
     assert info["penalty"]["u_ref"] > 0 and "z-units^2" in info["penalty"]["units"]
-    assert info["imagination"]["horizon"] == 20 and env.cfg == info
+    assert info["imagination"]["episode_length"] == 20 and env.cfg == info
     with pytest.raises(ValueError, match=r"actions must have shape \(8, 8\)"):
         env.step(torch.zeros(8, 7))
 
@@ -123,7 +127,7 @@ def test_start_states_are_real_histories_with_warmed_hidden(make_env, ant_datase
 
 
 def test_auto_reset_touches_only_done_envs(make_env, identity_world_model) -> None:
-    env = make_env(model=identity_world_model, horizon=5, range_margin=math.inf)
+    env = make_env(model=identity_world_model, episode_length=5, range_margin=math.inf)
     env.episode_length_buf = torch.tensor([4, 0, 4, 0, 0, 0, 4, 0])
     resetting = torch.tensor([True, False, True, False, False, False, True, False])
     state, hidden, rows = env.state.clone(), env.hidden.clone(), env.start_row.clone()
@@ -145,8 +149,8 @@ def test_auto_reset_touches_only_done_envs(make_env, identity_world_model) -> No
     assert torch.equal(env.episode_length_buf, torch.where(resetting, 0, 1))
 
 
-def test_reset_with_given_histories_and_time_out_at_horizon(make_env, identity_world_model) -> None:
-    env = make_env(model=identity_world_model, horizon=3, range_margin=math.inf)
+def test_reset_with_given_histories_and_time_out_at_episode_length(make_env, identity_world_model) -> None:
+    env = make_env(model=identity_world_model, episode_length=3, range_margin=math.inf)
     histories = env.windows.rows(np.array([env.start_row[0].item()] * 2), env.config.history)
     before = env.state.clone()
     env.reset(torch.tensor([5, 6]), histories)
@@ -209,7 +213,7 @@ def test_learned_termination_needs_a_head(make_env, world_model) -> None:
 def test_same_seed_same_rollout(make_env) -> None:
     runs = []
     for _ in range(2):
-        env = make_env(prediction="sample", horizon=2)
+        env = make_env(prediction="sample", episode_length=2)
         runs.append([env.step(random_actions(env, i))[1] for i in range(4)])
     for a, b in zip(*runs, strict=True):
         assert torch.equal(a, b)
@@ -221,14 +225,14 @@ def test_make_imagination_env_uses_the_models_data(world_model, task) -> None:
 
 
 def test_rsl_rl_ppo_trains_in_imagination_and_reloads(make_env, tmp_path) -> None:
-    env = make_env(num_envs=16, horizon=12)
+    env = make_env(num_envs=16, episode_length=12)
     config = runner_config(CollectConfig(num_envs=16, iterations=2, num_steps_per_env=8, tensorboard=False))
     config["actor"]["hidden_dims"] = config["critic"]["hidden_dims"] = [32]
     runner = OnPolicyRunner(env, config, log_dir=str(tmp_path), device="cpu")
     runner.learn(2)
     path = tmp_path / "policy.pt"
     runner.save(str(path), infos={"imagination": env.describe()})
-    fresh = OnPolicyRunner(make_env(num_envs=16, horizon=12), config, log_dir=None, device="cpu")
+    fresh = OnPolicyRunner(make_env(num_envs=16, episode_length=12), config, log_dir=None, device="cpu")
     infos = fresh.load(str(path))
     assert infos["imagination"]["penalty_lambda"] == 1.0
     obs = env.get_observations()
@@ -267,3 +271,14 @@ def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model) -
     # envs that drew member 0 observe in-range states whose u (the members' disagreement) is clipped; the others
     # are out of range, rejected, and get u at the bound without counting as clipped
     assert clipped > 0 and counts["out_of_range_terminations"] > 0
+
+
+def test_the_old_horizon_key_is_refused_with_the_new_name_and_saved_configs_upgrade() -> None:
+    """``imagination.horizon`` (the episode time-out) became ``imagination.episode_length``."""
+    with pytest.raises(ConfigError, match="'horizon' is now 'episode_length'"):
+        load_config(MopoConfig, None, ["imagination.horizon=12"])
+    with pytest.raises(ConfigError, match="'horizon' is now 'episode_length'"):
+        from_dict(ImaginationConfig, {"horizon": 12})
+    current = to_dict(MopoConfig(imagination=ImaginationConfig(episode_length=12)))
+    renamed = {("horizon" if key == "episode_length" else key): value for key, value in current["imagination"].items()}
+    assert "horizon" in renamed and upgrade(MopoConfig, {**current, "imagination": renamed}) == current

@@ -16,10 +16,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.imagination import ImaginationConfig, ImaginationEnv
+from mopo.imagination import ImaginationEnv
+from mopo.imagination_config import ImaginationConfig
 from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
 from worldmodel.model import WorldModel
 from worldmodel.reference import measure_batch_uncertainty, reference_uncertainty
 from worldmodel.rollout import autoregressive_rollout
@@ -72,7 +73,12 @@ def imagined_u(loaded: LoadedWorldModel, task, train_windows, spans, actions: to
     """Per-env u (STEPS, N) and the logged batch means (STEPS,) of the imagination on the same inputs."""
     history = train_windows.history
     config = ImaginationConfig(
-        num_envs=NUM_ENVS, horizon=50, history=history, device="cpu", range_margin=math.inf, prediction=prediction
+        num_envs=NUM_ENVS,
+        episode_length=50,
+        history=history,
+        device="cpu",
+        range_margin=math.inf,
+        prediction=prediction,
     )
     env = ImaginationEnv(config, loaded, task, train_windows)
     env.reset(histories=train_windows.rows(spans.index.numpy(), history))

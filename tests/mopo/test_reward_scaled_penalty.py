@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from mopo.penalty import UncertaintyPenalty, reward_scale
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
 from worldmodel.reference import ReferenceUncertainty
 
 

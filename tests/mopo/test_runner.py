@@ -59,7 +59,7 @@ def train(runner: MopoRunner, total: int, folder: Path, recorder: Recorder) -> N
 
 def test_hooks_fire_every_iteration_and_every_k(make_env, tmp_path: Path) -> None:
     torch.manual_seed(0)
-    runner = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=None, device="cpu")
+    runner = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     recorder = Recorder()
     train(runner, 5, tmp_path, recorder)
 
@@ -83,9 +83,9 @@ def test_hooks_fire_every_iteration_and_every_k(make_env, tmp_path: Path) -> Non
 
 def test_resume_continues_the_count_and_rsl_rls_iteration_index(make_env, tmp_path: Path) -> None:
     torch.manual_seed(0)
-    first = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=None, device="cpu")
+    first = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     train(first, 3, tmp_path, Recorder())
-    resumed = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=None, device="cpu")
+    resumed = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     assert resumed.resume(tmp_path / "checkpoint.pt")["completed_iterations"] == 3
     recorder = Recorder()
     train(resumed, 5, tmp_path, recorder)
@@ -99,7 +99,7 @@ def test_resume_continues_the_count_and_rsl_rls_iteration_index(make_env, tmp_pa
 
 
 def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> None:
-    runner = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=str(tmp_path / "rsl"), device="cpu")
+    runner = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=str(tmp_path / "rsl"), device="cpu")
     parts = {name: getattr(runner, name) for name in ("alg", "logger", "env", "cfg")}
     train(runner, 2, tmp_path, Recorder())
     assert all(getattr(runner, name) is part for name, part in parts.items())
@@ -108,7 +108,7 @@ def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> 
         assert shadowed == [], f"{type(obj).__name__} instance attributes shadow methods: {shadowed}"
     assert type(runner.alg) is MopoPPO and runner.alg.update.__func__ is MopoPPO.update
     assert type(runner.logger).log.__module__ == "rsl_rl.utils.logger"
-    plain = OnPolicyRunner(make_env(horizon=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
+    plain = OnPolicyRunner(make_env(episode_length=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
     added = {"iterations_done", "_hooks", "_summary", "_start", "_first", "_total"}
     assert set(vars(runner)) - set(vars(plain)) == added  # ours only add names rsl-rl does not use
     assert set(vars(runner.alg)) - set(vars(plain.alg)) == {"update_listeners", "_rollout_start", "_collection_end"}
@@ -116,12 +116,12 @@ def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> 
 
 def test_refuses_a_config_without_mopo_ppo(make_env) -> None:
     with pytest.raises(ValueError, match=r"algorithm\.class_name is 'PPO'; pass runner_config"):
-        MopoRunner(make_env(horizon=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
+        MopoRunner(make_env(episode_length=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
 
 
 def test_a_diverging_policy_stops_before_its_checkpoint(make_env, tmp_path: Path) -> None:
     torch.manual_seed(0)
-    runner = MopoRunner(make_env(horizon=12), tiny_train_config(), log_dir=None, device="cpu")
+    runner = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     train(runner, 2, tmp_path, Recorder())  # a good checkpoint after iteration 2
     good = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
 

@@ -10,15 +10,18 @@ import pytest
 import torch
 
 from mopo.dynamics import load_imagination_data
-from mopo.evaluate import SimEvalConfig, load_policy
-from mopo.imagination import ImaginationConfig
+from mopo.imagination_config import ImaginationConfig
+from mopo.mopo_config import MopoConfig
+from mopo.policy_file import load_policy
 from mopo.selection import CRITERION, CandidateScorer, choose, hindsight, read_candidates, select
-from mopo.train import MopoConfig, train_policy
+from mopo.sim_evaluator import SimEvalConfig
+from mopo.train import train_policy
 from tests.mopo.test_train import TINY_WM, tiny_overrides
 from worldmodel.checkpoint import load_world_model
 from worldmodel.config import load_config
 from worldmodel.metrics import read_jsonl
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

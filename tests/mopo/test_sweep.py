@@ -10,8 +10,10 @@ import pytest
 import mopo.sweep
 from mopo.sweep import SweepConfig, load_sweep_config, run_sweep
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.config import ConfigError, load_config
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.config import load_config
+from worldmodel.errors import ConfigError
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,15 @@ import pytest
 import torch
 from onnx.reference import ReferenceEvaluator
 
-from mopo.evaluate import POLICY_METADATA, evaluate_policy, load_evaluate_config, load_policy
-from mopo.train import MopoConfig, train_policy
-from worldmodel.config import ConfigError, load_config
+from mopo.evaluate import evaluate_policy, load_evaluate_config
+from mopo.mopo_config import MopoConfig
+from mopo.policy_file import POLICY_METADATA, load_policy
+from mopo.train import train_policy
+from worldmodel.config import load_config
+from worldmodel.errors import ConfigError
 from worldmodel.metrics import read_jsonl
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 TINY_WM = [
     "device=cpu",
@@ -60,7 +64,7 @@ def tiny_overrides(wm_run: Path, run_dir: Path, *extra: str) -> list[str]:
         "sim_eval_horizon=12",
         "num_steps_per_env=8",
         "imagination.num_envs=8",
-        "imagination.horizon=12",
+        "imagination.episode_length=12",
         "imagination.history=16",
         "actor.hidden_dims=[16]",
         "critic.hidden_dims=[16]",
@@ -170,9 +174,9 @@ def test_bad_input(wm_run: Path, tmp_path: Path, trained) -> None:
         train_policy(load_config(MopoConfig, None, [f"run_dir={tmp_path / 'a'}"]))
     with pytest.raises(ConfigError, match=r"missing.*does not exist"):
         train_policy(load_config(MopoConfig, None, tiny_overrides(tmp_path / "missing", tmp_path / "b")))
-    with pytest.raises(ConfigError, match="λ must be a finite number >= 0"):
+    with pytest.raises(ConfigError, match=r"imagination\.penalty_lambda must be a finite number >= 0, got -1"):
         load_config(MopoConfig, None, tiny_overrides(wm_run, tmp_path / "c", "lambda=-1"))
-    with pytest.raises(ConfigError, match="penalty_lambda: λ must be a finite number >= 0"):
+    with pytest.raises(ConfigError, match=r"imagination\.penalty_lambda must be a finite number >= 0, got -0\.1"):
         load_config(MopoConfig, None, ["imagination.penalty_lambda=-0.1"])
     with pytest.raises(ConfigError, match="unknown key"):
         load_config(MopoConfig, None, ["lamda=1"])

@@ -33,7 +33,7 @@ def test_tiny_kappa_ends_every_episode_at_its_first_step_as_a_time_out(make_env,
 
 
 def test_huge_kappa_never_truncates(make_env, world_model) -> None:
-    env = make(make_env, world_model, truncate_kappa=1e12, horizon=3)
+    env = make(make_env, world_model, truncate_kappa=1e12, episode_length=3)
     for step in range(1, 4):
         _, _, dones, extras = env.step(torch.zeros(8, 8))
         assert bool(dones.all()) == (step == 3) and not extras["terminated"].any()
@@ -63,7 +63,7 @@ def test_kappa_between_truncates_exactly_the_envs_above_it(make_env, world_model
 
 def test_terminations_take_precedence_and_counts_add_up(make_env, identity_world_model, task) -> None:
     """An env that is out of range at the step it would time out counts once, as the range guard's."""
-    env = make_env(model=identity_world_model, horizon=1, range_margin=0.5)
+    env = make_env(model=identity_world_model, episode_length=1, range_margin=0.5)
     histories = env.sample_histories(1)
     histories.states[0, -1, task.layout.joint_pos.start] += 1e4
     env.reset(torch.tensor([2]), histories)

@@ -11,8 +11,7 @@ import torch
 from mopo.cli import main
 from tests.worldmodel.test_trainer import tiny_config
 from worldmodel.checkpoint import load_world_model
-from worldmodel.config import ConfigError
-from worldmodel.errors import NonFiniteTrainingError
+from worldmodel.errors import ConfigError, NonFiniteTrainingError
 from worldmodel.metrics import read_jsonl
 from worldmodel.trainer import Trainer
 
@@ -51,9 +50,10 @@ def test_divergence_stops_naming_iteration_and_term(
     linear_data: Path, tmp_path: Path, cause: str, first_term: str
 ) -> None:
     run = tmp_path / "run"
-    Trainer(tiny_config(linear_data, run, "truncation.iterations=2")).fit()  # checkpoint at iteration 2
+    warmup = ("truncation.warmup_single_iterations=2", "truncation.warmup_full_iterations=0")  # fits 2 iterations
+    Trainer(tiny_config(linear_data, run, "truncation.iterations=2", *warmup)).fit()  # checkpoint at iteration 2
     good = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
-    trainer = Trainer(tiny_config(linear_data, run))
+    trainer = Trainer(tiny_config(linear_data, run, *warmup))
     assert trainer.resume_if_possible() and trainer.iteration == 2
     diverge(trainer, cause)
     with pytest.raises(NonFiniteTrainingError, match=r"diverged at iteration 3: non-finite ") as raised:
@@ -76,7 +76,8 @@ def test_divergence_stops_naming_iteration_and_term(
 def test_a_nan_world_model_is_refused_before_policy_training(
     linear_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    trainer = Trainer(tiny_config(linear_data, tmp_path / "wm", "truncation.iterations=1"))
+    one = ("truncation.iterations=1", "truncation.warmup_single_iterations=1", "truncation.warmup_full_iterations=0")
+    trainer = Trainer(tiny_config(linear_data, tmp_path / "wm", *one))
     state = trainer.state_dict()
     state["model"] = {
         name: torch.full_like(value, math.nan) if value.is_floating_point() else value

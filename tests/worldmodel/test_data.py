@@ -9,17 +9,20 @@ import pytest
 import torch
 
 from tests.worldmodel.test_dataset import make_meta, make_segment, write_dataset
-from worldmodel.config import ConfigError, from_dict
+from worldmodel.config import from_dict
 from worldmodel.data import (
     DataConfig,
     DeviceArrays,
-    Normalizer,
     WindowData,
     load_splits,
     split_segments,
     window_starts,
 )
-from worldmodel.dataset import DatasetError, DatasetWriter, TrajectoryDataset
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError
+from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.errors import ConfigError
+from worldmodel.normalizer import Normalizer
 
 LENGTHS = [63, 64, 100, 128, 200]
 # segment starts 0, 63, 127, 227, 355; windows of 64 at stride 32 while start + 64 <= L:
@@ -209,9 +212,9 @@ def test_load_splits_errors(tmp_path: Path) -> None:
 
 def test_data_config_is_validated() -> None:
     assert DataConfig().window == 64
-    with pytest.raises(ConfigError, match=r"data\.val_fraction: expected 0 < value < 1, got 1.5"):
+    with pytest.raises(ConfigError, match=r"data\.val_fraction must be a finite number in \(0, 1\), got 1.5"):
         DataConfig(val_fraction=1.5)
     with pytest.raises(ConfigError, match=r"constant_dims.*'error', 'passthrough'"):
         from_dict(DataConfig, {"constant_dims": "ignore"}, "data")
-    with pytest.raises(ConfigError, match=r"data\.stride: expected a positive integer"):
+    with pytest.raises(ConfigError, match=r"data\.stride must be an integer >= 1, got 0"):
         from_dict(DataConfig, {"stride": 0}, "data")

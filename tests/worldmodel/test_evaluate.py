@@ -11,8 +11,8 @@ import torch
 from mopo.cli import main
 from tests.worldmodel.test_trainer import tiny_config, write_linear_dataset
 from worldmodel.checkpoint import load_world_model
-from worldmodel.config import ConfigError
 from worldmodel.data import load_splits
+from worldmodel.errors import ConfigError
 from worldmodel.evaluate import EvalConfig, evaluate_run, rollout_errors
 from worldmodel.trainer import Trainer
 

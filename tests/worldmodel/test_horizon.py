@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
 from worldmodel.horizon import (
     Adaptive,
     Fixed,

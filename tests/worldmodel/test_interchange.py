@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from worldmodel.dataset import DatasetError, DatasetMeta, DatasetWriter, EndReason, TrajectoryDataset
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetError, DatasetMeta, EndReason
+from worldmodel.dataset_writer import DatasetWriter
 from worldmodel.interchange import (
     END_REASON_KEY,
     from_d4rl,

@@ -7,16 +7,10 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
-from worldmodel.config import ConfigError
+from worldmodel.errors import ConfigError
 from worldmodel.flops import ModelFlops, gru_step_flops, training_flops
-from worldmodel.model import (
-    ModelConfig,
-    WorldModel,
-    auxiliary_losses,
-    gaussian_nll,
-    mse,
-    state_loss,
-)
+from worldmodel.losses import auxiliary_losses, gaussian_nll, mse, state_loss
+from worldmodel.model import ModelConfig, WorldModel
 from worldmodel.uncertainty import epistemic
 
 D, A, C, B, T = 5, 3, 2, 4, 6

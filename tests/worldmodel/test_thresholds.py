@@ -13,8 +13,9 @@ import yaml
 
 from tests.worldmodel.test_trainer import TINY, tiny_config, write_linear_dataset
 from worldmodel.calibrate import CalibrateConfig, calibrate
-from worldmodel.config import ConfigError
-from worldmodel.dataset import DatasetWriter, TrajectoryDataset
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.errors import ConfigError
 from worldmodel.thresholds import ThresholdSourceWarning, dataset_id, lookup_threshold
 from worldmodel.trainer import Trainer
 

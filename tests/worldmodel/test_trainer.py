@@ -10,12 +10,16 @@ import torch
 
 from worldmodel.calibrate import CalibrateConfig, calibrate
 from worldmodel.checkpoint import load_world_model
-from worldmodel.config import ConfigError, load_config
-from worldmodel.dataset import DatasetMeta, DatasetWriter, TrajectoryDataset
+from worldmodel.config import load_config
+from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_format import DatasetMeta
+from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.errors import ConfigError
 from worldmodel.io import provenance
 from worldmodel.metrics import read_jsonl
 from worldmodel.thresholds import lookup_threshold
-from worldmodel.trainer import TrainConfig, Trainer
+from worldmodel.train_config import TrainConfig
+from worldmodel.trainer import Trainer
 
 STATE_DIM, ACTION_DIM = 4, 2
 

@@ -1,0 +1,167 @@
+"""The rules of one imagined step, as batched tensor functions (steps 2, 3, 5 and 6 of :mod:`mopo.imagination`).
+
+:class:`~mopo.imagination.ImaginationEnv` holds the state and runs them in order; each is one batched operation
+over all N envs and all E members:
+
+2. select (:func:`select_state`): the state the policy observes, per ``prediction``. With member streams every
+   stream continues from its own prediction and ``random_head`` observes the drawn member's stream, ``mean`` the
+   mean over streams, ``sample`` a sample of the drawn member's Gaussian, which then *is* that member's stream
+   state (its trajectory goes on from the sample; the other streams from their means). With one stream the
+   observed state is what the model is fed next (``random_head``: the drawn member's mean; ``mean``; ``sample``).
+3. guard (:class:`StateGuard`): a non-finite observed state or u keeps the current state and terminates
+   (``nonfinite``); a finite state outside the data's range (per dim ``[min - m w, max + m w]``,
+   ``w = max(max - min, std)``, ``m = range_margin``) terminates (``out_of_range``). Either way the rejected
+   prediction's u is not used: u is set to the penalty's bound ``max_penalty_ratio * u_ref`` (leaving the data costs
+   as much as the most uncertain accepted step; 0 where there is no u_ref). Observed and stream states are clamped
+   into that range, so PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
+5. terminate (:func:`terminations`): ``task`` = ``task.terminated(s')``, ``learned`` = the termination head (mean
+   logit > 0), ``either``.
+6. truncate (:func:`truncations`): a time-out (PPO bootstraps it) at ``episode_length`` steps, or at the first step
+   with ``u > kappa * u_ref``.
+
+Every ended episode has exactly one cause, in the order of :data:`mopo.episodes.END_CAUSES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from envs.task import Task
+from mopo.imagination_config import PredictionKind, TerminationKind
+from worldmodel.model import Prediction
+from worldmodel.normalizer import Normalizer
+
+
+def contacts_from_head(prediction: Prediction) -> Tensor | None:
+    """Contact flags (N, C) in {0, 1} (float32) from the contact logits (E, N, C): ``sigmoid(mean over members) >
+    0.5``; None for a model without a contact head."""
+    if prediction.contact_logits is None:
+        return None
+    return (prediction.contact_logits.mean(dim=0) > 0.0).to(torch.float32)
+
+
+def select_state(
+    prediction: Prediction, mode: PredictionKind, head: Tensor, per_member: bool, generator: torch.Generator
+) -> tuple[Tensor, Tensor | None]:
+    """The normalized observed next state (N, D) per ``mode``, and the next member-stream states (E, N, D) (None
+    with one stream); ``head`` (N,) int64 is each env's drawn member (step 2 of the module docstring)."""
+    mean = prediction.mean
+    streams = mean if per_member else None
+    if mode == "mean":
+        return mean.mean(dim=0), streams
+    index = head.view(1, -1, 1).expand(1, -1, mean.shape[-1])
+    own = mean.gather(0, index).squeeze(0)
+    if mode == "random_head":
+        return own, streams
+    std = prediction.log_std.gather(0, index).squeeze(0).exp()
+    sample = own + std * torch.randn(own.shape, device=own.device, generator=generator)
+    return sample, None if streams is None else streams.scatter(0, index, sample.unsqueeze(0))
+
+
+@dataclass
+class GuardedStep:
+    """One step's next states after the guard (step 3 of the module docstring).
+
+    Attributes:
+        next_state: Raw observed next state, clamped into range. Shape: (N, D).
+        fed: Normalized member-stream states, clamped (E, N, D), or None with one stream.
+        uncertainty_per_env: u; the penalty's bound where the guard rejected the prediction. Shape: (N,).
+        finite: Observed state and u are finite. Shape: (N,) bool.
+        in_range: The observed state is inside the data's range. Shape: (N,) bool.
+    """
+
+    next_state: Tensor
+    fed: Tensor | None
+    uncertainty_per_env: Tensor
+    finite: Tensor
+    in_range: Tensor
+
+
+class StateGuard:
+    """Keeps imagined states finite and inside the data's range (step 3 of the module docstring).
+
+    Args:
+        normalizer: The world model's normalizer (its state std widens the range; stream states are normalized).
+        state_bounds: Raw per-dim (low, high) (D,) of the training states.
+        range_margin: m (``inf`` disables the range check).
+        rejected_uncertainty: u of a rejected prediction (the penalty's bound).
+        device: Where the bounds live.
+
+    Attributes:
+        state_low, state_high: Raw range of an accepted state. Shape: (D,).
+    """
+
+    def __init__(
+        self,
+        normalizer: Normalizer,
+        state_bounds: tuple[np.ndarray, np.ndarray],
+        range_margin: float,
+        rejected_uncertainty: float,
+        device: torch.device,
+    ) -> None:
+        self.normalizer = normalizer
+        self.rejected_uncertainty = rejected_uncertainty
+        low, high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in state_bounds)
+        width = torch.maximum(high - low, normalizer.state_std) * range_margin
+        self.state_low, self.state_high = low - width, high + width
+        self._fed_low, self._fed_high = (normalizer.normalize_states(b) for b in (self.state_low, self.state_high))
+
+    def __call__(
+        self, state: Tensor, observed: Tensor, fed: Tensor | None, current_fed: Tensor, uncertainty: Tensor
+    ) -> GuardedStep:
+        """Non-finite -> current state; rejected (non-finite or out of range) -> u at the penalty's bound; clamps
+        observed and stream states into the range.
+
+        Args:
+            state: Raw current state. Shape: (N, D).
+            observed: Normalized observed next state. Shape: (N, D).
+            fed: Normalized next member-stream states (E, N, D), or None with one stream.
+            current_fed: The streams' current states (E, N, D), kept where the prediction is not finite.
+            uncertainty: u of the step. Shape: (N,).
+        """
+        next_state = self.normalizer.denormalize_states(observed)
+        finite = torch.isfinite(next_state).all(dim=-1) & torch.isfinite(uncertainty)
+        next_state = torch.where(finite.unsqueeze(-1), next_state, state)
+        in_range = ((next_state >= self.state_low) & (next_state <= self.state_high)).all(dim=-1)
+        rejected = torch.full_like(uncertainty, self.rejected_uncertainty)
+        uncertainty = torch.where(finite & in_range, uncertainty, rejected)
+        next_state = torch.clamp(next_state, self.state_low, self.state_high)
+        if fed is not None:
+            fed = torch.clamp(torch.where(finite.view(1, -1, 1), fed, current_fed), self._fed_low, self._fed_high)
+        return GuardedStep(next_state, fed, uncertainty, finite, in_range)
+
+
+def terminations(
+    prediction: Prediction, guarded: GuardedStep, task: Task, termination: TerminationKind
+) -> tuple[Tensor, Tensor]:
+    """terminated (N,) bool and the exclusive end causes (len(END_CAUSES), N) bool (time-outs still False)."""
+    no = torch.zeros_like(guarded.finite)
+    task_done = task.terminated(guarded.next_state) if termination != "learned" else no
+    learned_done = prediction.termination_logit.mean(dim=0) > 0.0 if termination != "task" else no
+    nonfinite = ~guarded.finite
+    out_of_range = guarded.finite & ~guarded.in_range
+    valid = guarded.finite & guarded.in_range
+    task_end, learned_end = task_done & valid, learned_done & valid & ~task_done
+    terminated = nonfinite | out_of_range | task_end | learned_end
+    return terminated, torch.stack([nonfinite, out_of_range, task_end, learned_end, no, no])
+
+
+def truncations(
+    uncertainty: Tensor,
+    terminated: Tensor,
+    causes: Tensor,
+    steps: Tensor,
+    episode_length: int,
+    threshold: float | None,
+) -> tuple[Tensor, Tensor]:
+    """Time-outs (N,) bool: u above ``threshold`` (``kappa * u_ref``; None never), else ``steps`` (N,) since the
+    reset at ``episode_length``; fills their rows of ``causes``."""
+    over = uncertainty > threshold if threshold is not None else torch.zeros_like(terminated)
+    uncertain = over & ~terminated
+    at_length = (steps >= episode_length) & ~terminated & ~over
+    causes = torch.cat([causes[:4], uncertain.unsqueeze(0), at_length.unsqueeze(0)])
+    return uncertain | at_length, causes

@@ -1,0 +1,127 @@
+"""The exported policy files: written by ``mopo train-policy`` (``exported/``), read by ``mopo evaluate``.
+
+``policy.pt`` is TorchScript, ``policy.onnx`` ONNX with a dynamic batch dimension; both map observations (B, O)
+to deterministic actions (B, A) and carry the run's metadata (λ, uncertainty kind, world model, iterations, ...),
+which ``policy.json`` repeats in plain JSON.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import onnx
+import torch
+from rsl_rl.models import MLPModel
+
+from envs.task import Task
+from mopo.rsl_compat import onnx_module
+from worldmodel.errors import ConfigError
+from worldmodel.io import atomic_write, atomic_write_json
+
+POLICY_METADATA = "mopo.json"
+"""Name of the metadata entry stored inside exported TorchScript policies (``_extra_files``)."""
+
+
+def export_policy(actor: MLPModel, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
+    """TorchScript and ONNX (dynamic batch) exports of the deterministic policy, with ``metadata`` in both.
+
+    The TorchScript file is rsl-rl's ``as_jit`` module (what ``runner.export_policy_to_jit`` writes) saved with
+    ``metadata`` as an extra file; the ONNX file is rsl-rl's ``as_onnx`` module exported with a symbolic batch
+    dimension and ``metadata`` in its ``metadata_props``. Both map observations (B, O) to actions (B, A).
+
+    Returns:
+        Paths: ``jit``, ``onnx``, ``metadata``.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(metadata, default=str)
+    scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
+    jit_path = atomic_write(
+        folder / "policy.pt", lambda tmp: scripted.save(str(tmp), _extra_files={POLICY_METADATA: text})
+    )
+    onnx_model = onnx_module(actor).to("cpu").eval()
+    example = torch.zeros(2, onnx_model.input_size)
+
+    def write_onnx(tmp: Path) -> None:
+        torch.onnx.export(
+            onnx_model,
+            (example,),
+            str(tmp.with_suffix(".build.onnx")),
+            input_names=onnx_model.input_names,
+            output_names=onnx_model.output_names,
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            opset_version=18,
+            dynamo=True,
+            verbose=False,
+        )
+        model = onnx.load(str(tmp.with_suffix(".build.onnx")))
+        tmp.with_suffix(".build.onnx").unlink()
+        for key in ("penalty_lambda", "uncertainty", "world_model"):
+            model.metadata_props.add(key=key, value=str(metadata.get(key)))
+        model.metadata_props.add(key=POLICY_METADATA, value=text)
+        onnx.save(model, str(tmp))
+
+    onnx_path = atomic_write(folder / "policy.onnx", write_onnx)
+    meta_path = atomic_write_json(folder / "policy.json", metadata)
+    return {"jit": str(jit_path), "onnx": str(onnx_path), "metadata": str(meta_path)}
+
+
+def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[torch.jit.ScriptModule, dict]:
+    """A TorchScript policy exported by ``mopo train-policy`` and its metadata, from a file or a run folder.
+
+    Its task is checked where the task is known (:func:`check_policy_fits`, once the world model is loaded).
+
+    Raises:
+        ConfigError: One line naming the file, if it is missing, unreadable (truncated, random bytes) or a
+            TorchScript file without the metadata of this package's export.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "exported" / "policy.pt"
+    if not path.is_file():
+        raise ConfigError(
+            f"policy {path} does not exist; pass exported/policy.pt or a run folder of a finished mopo train-policy"
+        )
+    extra = {POLICY_METADATA: ""}
+    try:
+        module = torch.jit.load(str(path), map_location=device, _extra_files=extra)
+    except Exception as error:  # torch raises several types for a file that is not TorchScript
+        message = " ".join(str(error).split())[:200]
+        raise ConfigError(f"policy {path} cannot be read as TorchScript ({message}); it may be truncated") from error
+    metadata = _read_metadata(path, extra[POLICY_METADATA])
+    module.eval()
+    return module, metadata
+
+
+def _read_metadata(path: Path, text: str) -> dict[str, Any]:
+    """The metadata a policy file carries (:func:`export_policy`), checked to hold its dimensions."""
+    try:
+        metadata = json.loads(text) if text else None
+    except json.JSONDecodeError:
+        metadata = None
+    dims_ok = isinstance(metadata, dict) and all(
+        isinstance(metadata.get(key), int) for key in ("observation_dim", "action_dim")
+    )
+    if not dims_ok:
+        raise ConfigError(
+            f"policy {path} is a TorchScript file without the metadata of a mopo train-policy export "
+            f"({POLICY_METADATA}: observation and action dims); pass exported/policy.pt of a mopo train-policy run"
+        )
+    return metadata
+
+
+def check_policy_fits(metadata: dict[str, Any], task: Task, path: str | Path) -> None:
+    """Refuses a policy exported for another task: its recorded observation and action dims (and task name, where
+    the metadata records one) must be the task's.
+
+    Raises:
+        ConfigError: Naming the file, the task and both dimensions.
+    """
+    recorded = (metadata.get("task", task.name), metadata["observation_dim"], metadata["action_dim"])
+    if recorded != (task.name, task.observation_dim, task.action_dim):
+        raise ConfigError(
+            f"policy {path} was exported for observations of {recorded[1]} and actions of {recorded[2]} "
+            f"(task {recorded[0]!r}) but task {task.name!r} has {task.observation_dim} and {task.action_dim}; "
+            "pass a policy trained on this task"
+        )
