@@ -22,164 +22,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
-import errno
 import json
-import math
-import os
 import sys
-import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
-from tqdm import tqdm
-
-from mopo.cells import CellsFailedError
+from mopo.cli_errors import INPUT_ERRORS, check_writable, error_line
+from mopo.progress import Progress
 from worldmodel.config import load_config
-from worldmodel.errors import ConfigError, NonFiniteTrainingError
-
-PROGRESS_SECONDS = "MOPO_PROGRESS_SECONDS"
-"""Environment variable: seconds between plain progress lines when stderr is not a terminal (default 10)."""
-
-# Progress fields shown after the iteration, in this order: (key, format); a missing or non-finite value is left out.
-_FIELDS = (
-    ("status", "{}"),
-    ("mean_return", "return {:.1f}"),
-    ("transitions_per_second", "{:,.0f} tr/s"),
-    ("world_model/rollout_length", "rollout length {:.1f}"),
-    ("world_model/val_rmse_mean", "val RMSE {:.3f}"),
-    ("imagination/episode_return", "imagined return {:.1f}"),
-    ("sim/return", "sim return {:.1f}"),
-)
-
-
-def _elapsed(seconds: float) -> str:
-    minutes, secs = divmod(int(seconds), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
-
-
-def _scope(info: dict[str, Any]) -> str | None:
-    """``cell 2/6 (wm_fixed32_quick, seed 1)`` from a cell update of ``mopo sweep`` or ``mopo compare``."""
-    if "cell" not in info:
-        return None
-    tags = [str(info["variant"])] if "variant" in info else []
-    tags += [f"λ {info['lambda']:g}"] if "lambda" in info else []
-    tags += [f"seed {info['seed']}"] if "seed" in info else []
-    return f"cell {info['cell'] + 1}/{info['cells']}" + (f" ({', '.join(tags)})" if tags else "")
-
-
-class Progress:
-    """The progress display of every command, fed by library progress callbacks (library code never prints).
-
-    In a terminal it is a tqdm bar. Without one (a pipe, a log file, CI) it writes plain lines to stderr: one when
-    the stage, the cell or the training phase changes, otherwise at most one every ``MOPO_PROGRESS_SECONDS``
-    (10 s), e.g. ``pipeline collect: iteration 10/66, return 3.2, 1,700 tr/s, 00:12 elapsed``.
-
-    Args:
-        command: The command's name, the start of every line.
-    """
-
-    def __init__(self, command: str) -> None:
-        self.command = command
-        self.start = time.monotonic()
-        try:
-            self.interval = float(os.environ.get(PROGRESS_SECONDS, "10"))
-        except ValueError as error:
-            raise ConfigError(f"{PROGRESS_SECONDS} must be a number of seconds, e.g. 10 or 0 (every update)") from error
-        self.bar = tqdm(desc=command, unit="it", dynamic_ncols=True) if sys.stderr.isatty() else None
-        self.stage: str | None = None
-        self.scope: str | None = None
-        self.label: str | None = None
-        self.last_line = -float("inf")
-        self.pending: str | None = None
-
-    def update(self, info: Any, stage: str | None = None) -> None:
-        """Shows one update: a progress dict or dataclass instance (``iteration``, ``total``/``iterations``,
-        ``phase``, the cell keys of a sweep or comparison, and the metrics in ``_FIELDS``); ``stage`` names a
-        pipeline stage."""
-        info = info if isinstance(info, dict) else dataclasses.asdict(info)
-        if stage != self.stage:
-            self.stage, self.scope = stage, None
-        self.scope = _scope(info) or self.scope
-        label = " ".join(part for part in (self.command, stage, self.scope, info.get("phase")) if part)
-        done, total = info.get("iteration"), info.get("total", info.get("iterations"))
-        parts = [f"iteration {done}/{total}"] if done is not None and total is not None else []
-        for key, fmt in _FIELDS:
-            value = info.get(key)
-            if isinstance(value, str) or (isinstance(value, int | float) and math.isfinite(value)):
-                parts.append(fmt.format(value))
-        if self.bar is not None:
-            self.bar.set_description_str(label, refresh=False)
-            if total is not None:
-                self.bar.total = total
-            if done is not None:
-                self.bar.n = done
-            self.bar.set_postfix_str(", ".join(parts), refresh=False)
-            self.bar.refresh()
-            return
-        now = time.monotonic()
-        line = f"{label}: " + ", ".join([*parts, f"{_elapsed(now - self.start)} elapsed"])
-        if label != self.label or now - self.last_line >= self.interval:
-            print(line, file=sys.stderr, flush=True)
-            self.label, self.last_line, self.pending = label, now, None
-        else:
-            self.pending = line
-
-    def note(self, text: str) -> None:
-        """A message between updates (e.g. that a run resumes)."""
-        if self.bar is not None:
-            self.bar.write(text, file=sys.stderr)
-        else:
-            print(text, file=sys.stderr, flush=True)
-
-    def __enter__(self) -> Progress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.bar is not None:
-            self.bar.close()
-        elif self.pending is not None:
-            print(self.pending, file=sys.stderr, flush=True)
-
-
-# What to do about an OSError, by its errno: the one-line message names the file (or the command's outputs) and this.
-_OS_ADVICE = {
-    errno.ENOSPC: "the disk is full: free space or choose another output folder, then rerun the same command "
-    "(finished stages and checkpoints are kept)",
-    errno.EDQUOT: "the disk quota is used up: free space or choose another output folder, then rerun the same command",
-    errno.EACCES: "permission denied: make it writable (chmod u+w) or choose another output folder",
-    errno.EPERM: "operation not permitted: check its permissions or choose another output folder",
-    errno.EROFS: "the file system is read-only: choose an output folder on a writable one",
-    errno.ENOENT: "no such file or folder: check the path",
-    errno.ENOTDIR: "a part of the path is a file, not a folder: check the path",
-    errno.EISDIR: "it is a folder where a file was expected: check the path",
-}
-
-
-def check_writable(key: str, path: str | Path) -> None:
-    """Checks, before any work, that the output ``path`` (a folder or a file, existing or not) can be written: a
-    probe file written and synced in the nearest existing folder on its way up, the one a writer creates it in.
-
-    Raises:
-        ConfigError: Naming ``key``, the folder and the reason, if that folder cannot be written (read-only,
-            permissions, disk full).
-    """
-    folder = Path(path).absolute()
-    while not folder.exists() and not folder.is_symlink():
-        folder = folder.parent
-    if not folder.is_dir():
-        folder = folder.parent
-    try:
-        with tempfile.TemporaryFile(dir=folder) as probe:
-            probe.write(b"0")
-            probe.flush()
-            os.fsync(probe.fileno())
-    except OSError as error:
-        advice = _OS_ADVICE.get(error.errno or 0, error.strerror or "")
-        raise ConfigError(f"{key}={path}: cannot write into {folder} ({advice})") from error
 
 
 def _outputs(args: argparse.Namespace, **paths: str | Path) -> None:
@@ -187,34 +38,6 @@ def _outputs(args: argparse.Namespace, **paths: str | Path) -> None:
     args.outputs = {key: str(path) for key, path in paths.items()}
     for key, path in paths.items():
         check_writable(key, path)
-
-
-def _os_error_line(error: OSError, outputs: dict[str, str]) -> str:
-    """One line for an OSError raised by the system: the file (or, for a write that does not know its file, the
-    command's outputs), the reason and what to do."""
-    advice = _OS_ADVICE.get(error.errno or 0, "")
-    reason = f"{error.strerror}; {advice}" if advice else str(error.strerror)
-    if error.filename is not None:
-        where = f"{error.filename}" + (f" -> {error.filename2}" if error.filename2 is not None else "")
-    else:
-        where = "writing " + (", ".join(f"{key}={path}" for key, path in outputs.items()) or "an output")
-    return f"{where}: {reason}"
-
-
-# Errors of the input (configs, files, folders) and of the run that the CLI reports as one line with exit code 2.
-_INPUT_ERRORS = (ValueError, OSError, NonFiniteTrainingError, CellsFailedError)
-
-
-def error_line(error: Exception, outputs: dict[str, str] | None = None) -> str:
-    """The one-line message of an error: a system OSError as :func:`_os_error_line`, an input error as its own
-    message, anything else with its class and a pointer to ``--debug``; newlines of wrapped messages folded."""
-    if isinstance(error, OSError) and error.errno is not None and error.strerror:
-        text = _os_error_line(error, outputs or {})
-    elif isinstance(error, _INPUT_ERRORS):
-        text = str(error)
-    else:
-        text = f"{type(error).__name__}: {error} (unexpected; rerun with --debug for the traceback)"
-    return " ".join(text.split())
 
 
 def _run_collect(args: argparse.Namespace) -> int:
@@ -443,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mopo`` console script.
 
     Every error ends as one line on stderr, ``mopo <command>: error: ...``, naming the key, file or folder and what
-    to do: exit code 2 for bad input, files and folders (:data:`_INPUT_ERRORS`), 1 for anything unexpected. With
+    to do: exit code 2 for bad input, files and folders (:data:`INPUT_ERRORS`), 1 for anything unexpected. With
     ``--debug`` the error propagates with its traceback.
     """
     parser = build_parser()
@@ -457,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"mopo {args.command}: error: {error_line(error, getattr(args, 'outputs', None))}", file=sys.stderr)
-        return 2 if isinstance(error, _INPUT_ERRORS) else 1
+        return 2 if isinstance(error, INPUT_ERRORS) else 1
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mopo.cli import Progress
+from mopo.progress import Progress
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
