@@ -8,6 +8,8 @@ which ``policy.json`` repeats in plain JSON.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -18,10 +20,13 @@ from rsl_rl.models import MLPModel
 from envs.task import Task
 from mopo.rsl_compat import onnx_module
 from worldmodel.errors import ConfigError
-from worldmodel.io import atomic_write, atomic_write_json
+from worldmodel.io import EXPORT_BUILD_PREFIX, atomic_write_json
 
 POLICY_METADATA = "mopo.json"
 """Name of the metadata entry stored inside exported TorchScript policies (``_extra_files``)."""
+
+EXPORT_FILES = {"jit": "policy.pt", "onnx": "policy.onnx", "metadata": "policy.json"}
+"""The files of an export by kind, as :func:`export_policy` returns their paths."""
 
 
 def export_policy(actor: MLPModel, folder: Path, metadata: dict[str, Any]) -> dict[str, str]:
@@ -31,40 +36,47 @@ def export_policy(actor: MLPModel, folder: Path, metadata: dict[str, Any]) -> di
     ``metadata`` as an extra file; the ONNX file is rsl-rl's ``as_onnx`` module exported with a symbolic batch
     dimension and ``metadata`` in its ``metadata_props``. Both map observations (B, O) to actions (B, A).
 
+    All three files are built in a temporary folder inside ``folder`` and renamed into place only when all are
+    written, so a failed export leaves the previous one whole and no temporary file behind.
+
     Returns:
         Paths: ``jit``, ``onnx``, ``metadata``.
     """
     folder.mkdir(parents=True, exist_ok=True)
     text = json.dumps(metadata, default=str)
-    scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
-    jit_path = atomic_write(
-        folder / "policy.pt", lambda tmp: scripted.save(str(tmp), _extra_files={POLICY_METADATA: text})
-    )
+    with tempfile.TemporaryDirectory(prefix=EXPORT_BUILD_PREFIX, dir=folder) as build_dir:
+        build = Path(build_dir)
+        scripted = torch.jit.script(actor.as_jit().to("cpu").eval())
+        scripted.save(str(build / "policy.pt"), _extra_files={POLICY_METADATA: text})
+        _export_onnx(actor, build, metadata, text)
+        atomic_write_json(build / "policy.json", metadata)
+        paths = {kind: folder / name for kind, name in EXPORT_FILES.items()}
+        for path in paths.values():
+            os.replace(build / path.name, path)
+    return {kind: str(path) for kind, path in paths.items()}
+
+
+def _export_onnx(actor: MLPModel, build: Path, metadata: dict[str, Any], text: str) -> None:
+    """Writes ``build/policy.onnx`` as one self-contained file (torch's exporter puts the weights in a ``.data``
+    file beside its own output, ``build/exporter.onnx``, which stays in ``build``)."""
     onnx_model = onnx_module(actor).to("cpu").eval()
-    example = torch.zeros(2, onnx_model.input_size)
-
-    def write_onnx(tmp: Path) -> None:
-        torch.onnx.export(
-            onnx_model,
-            (example,),
-            str(tmp.with_suffix(".build.onnx")),
-            input_names=onnx_model.input_names,
-            output_names=onnx_model.output_names,
-            dynamic_shapes=({0: torch.export.Dim("batch")},),
-            opset_version=18,
-            dynamo=True,
-            verbose=False,
-        )
-        model = onnx.load(str(tmp.with_suffix(".build.onnx")))
-        tmp.with_suffix(".build.onnx").unlink()
-        for key in ("penalty_lambda", "uncertainty", "world_model"):
-            model.metadata_props.add(key=key, value=str(metadata.get(key)))
-        model.metadata_props.add(key=POLICY_METADATA, value=text)
-        onnx.save(model, str(tmp))
-
-    onnx_path = atomic_write(folder / "policy.onnx", write_onnx)
-    meta_path = atomic_write_json(folder / "policy.json", metadata)
-    return {"jit": str(jit_path), "onnx": str(onnx_path), "metadata": str(meta_path)}
+    exported = build / "exporter.onnx"
+    torch.onnx.export(
+        onnx_model,
+        (torch.zeros(2, onnx_model.input_size),),
+        str(exported),
+        input_names=onnx_model.input_names,
+        output_names=onnx_model.output_names,
+        dynamic_shapes=({0: torch.export.Dim("batch")},),
+        opset_version=18,
+        dynamo=True,
+        verbose=False,
+    )
+    model = onnx.load(str(exported))
+    for key in ("penalty_lambda", "uncertainty", "world_model"):
+        model.metadata_props.add(key=key, value=str(metadata.get(key)))
+    model.metadata_props.add(key=POLICY_METADATA, value=text)
+    onnx.save(model, str(build / "policy.onnx"))
 
 
 def load_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[torch.jit.ScriptModule, dict]:

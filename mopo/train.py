@@ -180,6 +180,7 @@ def _train_policy_locked(
     atomic_write_json(run_dir / "run.json", description)
     drop_rows_after(run_dir / "metrics.jsonl", completed)
     drop_candidates_after(run_dir, completed)
+    _drop_sim_reports_after(run_dir, completed)
 
     evaluator, scorer = _evaluators(config, imagination, world_model, data, task)
     evaluate = functools.partial(_evaluate, evaluator, scorer, run_dir, config.imagination.penalty_lambda)
@@ -309,6 +310,14 @@ def _export_selected(
     finally:
         actor.load_state_dict(last)  # the runner keeps its last weights
     return exports, selected.record
+
+
+def _drop_sim_reports_after(run_dir: Path, iteration: int) -> None:
+    """Removes simulator reports past ``iteration``: the resumed run redoes them, and with another
+    ``sim_eval_interval`` a killed run's later reports would otherwise stay beside the new ones."""
+    for path in (run_dir / "sim_eval").glob("iteration_*.json"):
+        if int(path.stem.removeprefix("iteration_")) > iteration:
+            path.unlink()
 
 
 def _export_metadata(description: dict[str, Any], iterations: int, task: Task) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import json
 import os
 import platform
 import random
+import shutil
 import tempfile
 from collections.abc import Callable
 from datetime import datetime, timezone
@@ -33,7 +34,7 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMPORARY_SUFFIX, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -44,6 +45,35 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
         if tmp_path.exists():
             tmp_path.unlink()
     return path
+
+
+TEMPORARY_SUFFIX = ".tmp"
+""":func:`atomic_write`'s temporaries are ``.<name>.<random>.tmp`` beside their target."""
+EXPORT_BUILD_PREFIX = ".export."
+"""A policy export builds its files in a ``.export.<random>/`` folder beside them (``mopo/policy_file.py``)."""
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Removes what writers killed mid-write left in ``folder`` and its direct subfolders: :func:`atomic_write`
+    temporaries and export build folders. Only safe while holding the folder's lock after its previous holder died
+    (:class:`worldmodel.lock.FolderLock` calls it then), since a live writer's temporaries look the same.
+
+    Returns:
+        The removed paths.
+    """
+    folder = Path(folder)
+    places = [folder, *(child for child in folder.iterdir() if child.is_dir() and not child.is_symlink())]
+    removed = []
+    for place in places:
+        for path in place.iterdir():
+            if path.name.startswith(".") and path.name.endswith(TEMPORARY_SUFFIX) and path.is_file():
+                path.unlink()
+            elif path.name.startswith(EXPORT_BUILD_PREFIX) and path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                continue
+            removed.append(path)
+    return removed
 
 
 def _current_umask() -> int:

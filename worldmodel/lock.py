@@ -3,7 +3,8 @@
 ``with FolderLock(folder):`` creates ``folder`` if needed and holds ``folder/.lock`` (``fcntl.flock``,
 non-blocking) for the duration of the block. The lock dies with the process, so a crashed holder (even SIGKILL)
 never blocks a later run; its PID stays in the file, which is how the next holder tells that it took over a
-stale lock (:attr:`FolderLock.stale_pid`). A second holder is refused at once with :class:`FolderLockedError`
+stale lock (:attr:`FolderLock.stale_pid`), and then removes the temporaries the dead writer left half-written
+(:func:`worldmodel.io.remove_stale_temporaries`). A second holder is refused at once with :class:`FolderLockedError`
 naming the PID of the first.
 
 The lock file is removed on release. To keep that safe against a process that opened the file just before
@@ -18,6 +19,8 @@ import fcntl
 import os
 from pathlib import Path
 from typing import Any, BinaryIO
+
+from worldmodel.io import remove_stale_temporaries
 
 LOCK_FILE = ".lock"
 _ATTEMPTS = 20
@@ -87,6 +90,8 @@ class FolderLock:
                 os.close(fd)
                 continue
             self.stale_pid = _read_holder(fd)[0]
+            if self.stale_pid is not None:
+                remove_stale_temporaries(self.folder)
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()} {self.purpose}".strip().encode() + b"\n", 0)
             os.fsync(fd)

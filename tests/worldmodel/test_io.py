@@ -116,3 +116,25 @@ def test_a_runtime_error_that_is_not_a_write_passes_unchanged(tmp_path: Path) ->
         atomic_torch_save(target, {"w": Unpicklable()})
     assert torch.equal(torch.load(target)["w"], torch.ones(3))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.pt"]
+
+
+def test_a_lock_taken_over_from_a_dead_writer_removes_its_half_written_temporaries(tmp_path: Path) -> None:
+    from worldmodel.lock import LOCK_FILE, FolderLock
+
+    run = tmp_path / "run"
+    (run / "exported" / ".export.k3j2").mkdir(parents=True)
+    left = [run / ".checkpoint.pt.a1b2c3.tmp", run / "exported" / ".policy.json.x9y8.tmp"]
+    kept = [run / "checkpoint.pt", run / "metrics.jsonl", run / "exported" / "policy.pt", run / ".lock_notes"]
+    for path in [*left, *kept, run / "exported" / ".export.k3j2" / "policy.onnx"]:
+        path.write_text("x")
+    (run / LOCK_FILE).write_text("999999 train-policy\n")  # a holder killed with SIGKILL leaves its PID, no flock
+    with FolderLock(run, "train-policy") as lock:
+        assert lock.stale_pid == 999999
+    assert not any(path.exists() for path in left) and not (run / "exported" / ".export.k3j2").exists()
+    assert all(path.read_text() == "x" for path in kept)
+    # a live writer's temporaries are left alone: a lock that was free (no dead holder) removes nothing
+    again = run / ".metrics.jsonl.z1.tmp"
+    again.write_text("x")
+    with FolderLock(run, "train-policy") as lock:
+        assert lock.stale_pid is None
+    assert again.exists()
