@@ -21,6 +21,7 @@ import torch
 from torch import Tensor
 
 from envs.task import Task
+from mopo.episodes import END_CAUSES
 from mopo.penalty import UncertaintyPenalty
 from worldmodel.normalizer import Normalizer
 from worldmodel.uncertainty import UNITS
@@ -37,6 +38,8 @@ class Rollout:
         alive: Step t was taken before the env terminated (the terminating step included). Shape: (H, N) bool.
         terminated: The env terminated within H steps. Shape: (N,) bool.
         native_rewards: The simulator's own reward, when the backend reports it. Shape: (H, N) or None.
+        end_cause: Why each env terminated, an index into :data:`mopo.episodes.END_CAUSES` (the simulator's own
+            rule counts as ``task_terminations``), -1 where it did not. Shape: (N,) int64, or None.
     """
 
     states: Tensor
@@ -45,6 +48,7 @@ class Rollout:
     alive: Tensor
     terminated: Tensor
     native_rewards: Tensor | None = None
+    end_cause: Tensor | None = None
 
     @property
     def lengths(self) -> Tensor:
@@ -142,6 +146,7 @@ def _side_summary(rollout: Rollout, penalty: UncertaintyPenalty | None) -> dict[
         "return_std": float(returns.std(unbiased=False)),
         "episode_length_mean": float(rollout.lengths.float().mean()),
         "terminated_fraction": float(rollout.terminated.float().mean()),
+        "terminations_by_cause": _terminations_by_cause(rollout),
         "reward_per_step": float((rollout.rewards * rollout.alive).sum() / steps.clamp(min=1)),
     }
     if penalty is not None:
@@ -153,6 +158,15 @@ def _side_summary(rollout: Rollout, penalty: UncertaintyPenalty | None) -> dict[
     if rollout.native_rewards is not None:
         summary["native_return_mean"] = float((rollout.native_rewards * rollout.alive).sum(dim=0).mean())
     return summary
+
+
+def _terminations_by_cause(rollout: Rollout) -> dict[str, int]:
+    """How many envs terminated for each cause (the termination causes of :data:`mopo.episodes.END_CAUSES`)."""
+    names = [name for name in END_CAUSES if name.endswith("_terminations")]
+    if rollout.end_cause is None:  # a backend without causes terminates by the task's rule
+        return {name: int(rollout.terminated.sum()) if name == "task_terminations" else 0 for name in names}
+    counts = torch.bincount(rollout.end_cause[rollout.end_cause >= 0], minlength=len(END_CAUSES)).tolist()
+    return {name: int(counts[END_CAUSES.index(name)]) for name in names}
 
 
 def _state_rmse(imagined: Rollout, simulated: Rollout, normalizer: Normalizer, task: Task) -> dict[str, Any]:

@@ -54,7 +54,8 @@ class BackendStep:
         terminated: The next state is terminal (backend's rule). Shape: (N,) bool.
         uncertainty: Uncertainty u of the step (0 for the simulator). Shape: (N,) float32.
         contacts: Contact flags of the next state in {0, 1}, or None for a task without them. Shape: (N, C) float32.
-        extras: Backend-specific per-env values, each (N,) (the simulator's native reward, ...).
+        extras: Backend-specific per-env values, each (N,) (the simulator's native reward, the imagination's end
+            cause as an index into :data:`mopo.episodes.END_CAUSES` or -1, ...).
     """
 
     next_state: Tensor
@@ -232,7 +233,7 @@ class WorldModelBackend:
             terminated=extras["terminated"],
             uncertainty=extras["uncertainty"],
             contacts=extras.get("contacts"),
-            extras={"raw_reward": extras["raw_reward"]},
+            extras={"raw_reward": extras["raw_reward"], "end_cause": extras["end_cause"]},
         )
 
     def describe(self) -> dict:

@@ -44,6 +44,7 @@ from envs.task import Task, make_task
 from mopo.backend_comparison import EvaluationResult, Rollout, compare
 from mopo.behaviour import behaviour_record
 from mopo.dynamics import DynamicsBackend, ImaginationData, SimulatorBackend, WorldModelBackend
+from mopo.episodes import END_CAUSES
 from mopo.imagination_config import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty, resolve_penalty
 from mopo.starts import draw_starts
@@ -53,6 +54,9 @@ from worldmodel.data import Batch
 from worldmodel.errors import ConfigError
 from worldmodel.normalizer import Normalizer
 from worldmodel.ranges import bounded, check_ranges
+
+TASK_CAUSE = END_CAUSES.index("task_terminations")
+"""The end cause of a backend that reports none (the simulator: its own termination rule)."""
 
 Policy = Callable[[Tensor], Tensor]
 """A deterministic policy: observations (N, O) -> actions (N, A)."""
@@ -196,6 +200,7 @@ class SimEvaluator:
         alive = torch.zeros(horizon, count, dtype=torch.bool, device=self.device)
         native: list[Tensor] = []
         running = torch.ones(count, dtype=torch.bool, device=self.device)
+        end_cause = torch.full((count,), -1, dtype=torch.long, device=self.device)
         for t in range(horizon):
             action = policy(task.policy_observation(state, context=context)).to(self.device, torch.float32)
             if tuple(action.shape) != (count, task.action_dim):
@@ -213,7 +218,10 @@ class SimEvaluator:
             alive[t] = running
             if "native_reward" in step.extras:
                 native.append(step.extras["native_reward"].to(self.device))
-            running = running & ~step.terminated.to(self.device)
+            ends = running & step.terminated.to(self.device)
+            cause = step.extras.get("end_cause")
+            end_cause = torch.where(ends, TASK_CAUSE if cause is None else cause.to(self.device), end_cause)
+            running = running & ~ends
             states.append(next_state)
             state = next_state
         return Rollout(
@@ -223,6 +231,7 @@ class SimEvaluator:
             alive=alive,
             terminated=~running,
             native_rewards=torch.stack(native) if len(native) == horizon else None,
+            end_cause=end_cause,
         )
 
     def evaluate(self, policy: Policy) -> EvaluationResult:

@@ -14,6 +14,7 @@ import torch
 from mopo.backend_comparison import Rollout, compare
 from mopo.behaviour import behaviour_at_starts
 from mopo.dynamics import ImaginationData, load_imagination_data
+from mopo.episodes import END_CAUSES
 from mopo.evaluate import EvaluateConfig, evaluate_policy, load_evaluate_config
 from mopo.imagination_config import ImaginationConfig
 from mopo.penalty import UncertaintyPenalty
@@ -94,6 +95,10 @@ def test_world_model_gap_is_finite_and_report_is_complete(world_model, data, tas
     imagined = evaluator.rollout(evaluator.imagination, policy)
     expected = ((imagined.rewards - 2.0 * imagined.uncertainty / described["u_ref"]) * imagined.alive).sum(dim=0)
     torch.testing.assert_close(imagined.returns(evaluator.penalty), expected)
+    # every terminated env is counted under exactly one cause, on both sides
+    for side, rollout in (("imagined", imagined), ("simulated", evaluator.rollout(evaluator.simulator, policy))):
+        counts = getattr(result, side)["terminations_by_cause"]
+        assert sum(counts.values()) == int(rollout.terminated.sum()), (side, counts)
     report = result.to_dict()
     json.dumps(report, allow_nan=False)  # NaN became null
     assert len(report["state_rmse"]["per_step"]) == HORIZON
@@ -137,6 +142,20 @@ def test_compare_masks_steps_after_either_side_terminates(task) -> None:
     assert result.state_rmse["per_step"] == pytest.approx([math.sqrt(0.125), math.sqrt(0.125), 0.5])
     assert result.state_rmse["valid_starts"] == [2, 2, 1]
     assert result.imagined["uncertainty_mean"] == pytest.approx(0.5)
+    # no end causes recorded: terminations count under the task's rule
+    imagined.terminated = torch.tensor([False, True])  # env 1's termination at step 2
+    no_causes = compare(imagined, simulated, normalizer, task, raw)
+    assert no_causes.imagined["terminations_by_cause"]["task_terminations"] == 1
+    assert sum(no_causes.imagined["terminations_by_cause"].values()) == 1
+    assert sum(result.simulated["terminations_by_cause"].values()) == 0
+    imagined.end_cause = torch.tensor([-1, END_CAUSES.index("out_of_range_terminations")])
+    by_cause = compare(imagined, simulated, normalizer, task, raw).imagined["terminations_by_cause"]
+    assert by_cause == {
+        "nonfinite_terminations": 0,
+        "out_of_range_terminations": 1,
+        "task_terminations": 0,
+        "learned_terminations": 0,
+    }
 
 
 def test_lambda_alias_and_bad_input(tmp_path) -> None:
