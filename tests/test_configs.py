@@ -162,8 +162,11 @@ def test_comparison_cells_keep_their_names_and_configs() -> None:
         compare = load_config(CompareConfig, f"configs/{robot}/compare_quick.yaml")
         variants = [as_variant(spec) for spec in compare.variants]
         names = ["wm_fixed32_quick", "wm_adaptive_quick", "wm_fixed8_quick", "wm_rwmu_quick"]
-        assert [v.name for v in variants] == names  # the cell folders of runs/compare/<robot>_quick
-        for variant in variants:
+        anchors = [f"wm_adaptive_a{k}_quick" for k in (4, 6, 8)] if robot == "anymal" else []
+        assert [v.name for v in variants] == names + anchors  # the cell folders of runs/compare/<robot>_quick
+        for variant, k in zip(variants[len(names) :], (4, 6, 8), strict=False):  # the anchor ablation
+            assert load_config(TrainConfig, variant.files, variant.overrides).truncation.anchor == k
+        for variant in variants[: len(names)]:
             old_files, old_overrides = OLD_WM_CONFIGS[f"configs/{robot}/{variant.name}.yaml"]
             assert load_config(TrainConfig, variant.files, variant.overrides).truncation == (
                 load_config(TrainConfig, old_files, old_overrides).truncation
