@@ -24,9 +24,12 @@ import numpy as np
 import torch
 
 from worldmodel import distributed
-from worldmodel.data import Batch
+from worldmodel.data import Batch, WindowData
+from worldmodel.horizon import HorizonSchedule
 from worldmodel.losses import StateLoss, auxiliary_losses, state_loss
-from worldmodel.model import Prediction
+from worldmodel.model import Prediction, WorldModel
+from worldmodel.rollout import autoregressive_rollout
+from worldmodel.train_config import TrainConfig
 
 
 @dataclass
@@ -123,3 +126,47 @@ def _members_as_rows(
         rows(prediction.contact_logits),
     )
     return flat, repeat(target), repeat(terminated), repeat(contacts)
+
+
+def bootstrap_counts(seed: int, members: int, num_windows: int, device: torch.device | str) -> torch.Tensor:
+    """Per-member bootstrap counts over the training windows, (E, num_windows) float32, drawn from ``seed``
+    (paper, Warm-Up Strategy: each head sees its own resample of the windows)."""
+    rng = np.random.default_rng(seed)
+    counts = np.stack(
+        [np.bincount(rng.integers(0, num_windows, num_windows), minlength=num_windows) for _ in range(members)]
+    )
+    return torch.as_tensor(counts, dtype=torch.float32, device=device)
+
+
+def minibatch_loss(
+    model: WorldModel,
+    windows: WindowData,
+    minibatch: Minibatch,
+    schedule: HorizonSchedule,
+    config: TrainConfig,
+    informative_dims: torch.Tensor | None,
+    record: bool,
+) -> tuple[dict[str, torch.Tensor], int, list[float]]:
+    """Loss terms (means over the executed steps), executed steps and per-step uncertainty of one minibatch: the
+    autoregressive rollout of its windows, stopped where ``schedule`` says, with the losses of every step."""
+    batch = windows.batch(minibatch.ids)
+    terms: dict[str, list[torch.Tensor]] = {}
+
+    def on_step(step: int, prediction: Prediction, target_row: int) -> None:
+        losses = minibatch.step_losses(prediction, batch, target_row, config.loss.state, informative_dims)
+        for name, value in losses.items():
+            terms.setdefault(name, []).append(value)
+
+    stats = autoregressive_rollout(
+        model,
+        batch.states,
+        batch.actions,
+        config.data.history,
+        schedule.max_steps,
+        schedule=schedule,
+        on_step=on_step,
+        record_uncertainty=record,
+        reduce_batch_mean=minibatch.global_mean,
+    )
+    losses = {name: torch.stack(values).mean() for name, values in terms.items()}
+    return losses, stats.executed_steps, stats.batch_uncertainty

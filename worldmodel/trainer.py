@@ -37,19 +37,18 @@ import torch
 from worldmodel import distributed
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, check_checkpoint_fits, load_checkpoint
 from worldmodel.config import to_dict
-from worldmodel.data import WindowData, load_splits
+from worldmodel.data import load_splits
 from worldmodel.divergence import check_finite
 from worldmodel.errors import ConfigError, NonFiniteTrainingError, name_some, nonfinite_parameters
 from worldmodel.evaluate import subset
 from worldmodel.flops import training_flops
-from worldmodel.horizon import HorizonSchedule, IterationPlan, TrainingSchedule
+from worldmodel.horizon import IterationPlan, TrainingSchedule
 from worldmodel.io import atomic_torch_save, atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
-from worldmodel.minibatch import Minibatch, draw_minibatch
-from worldmodel.model import Prediction, WorldModel
+from worldmodel.minibatch import bootstrap_counts, draw_minibatch, minibatch_loss
+from worldmodel.model import WorldModel
 from worldmodel.resume import check_resumable, data_counts, restore_rng, rng_state
-from worldmodel.rollout import autoregressive_rollout
 from worldmodel.tally import IterationTally
 from worldmodel.thresholds import estimator_key
 from worldmodel.train_config import TrainConfig, resolve_schedule
@@ -98,7 +97,9 @@ class Trainer:
             self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
         )
         self.schedule = TrainingSchedule(resolve_schedule(config), config.data.forecast, estimator_key(config.model))
-        self.bootstrap_counts = self._draw_bootstrap()
+        self.bootstrap_counts = bootstrap_counts(
+            self.config.seed, self.model.num_members, self.train_windows.num_windows, self.device
+        )
         self.val_ids = subset(self.val_windows.num_windows, config.log.val_windows, config.seed + 1)
         self.iteration = 0
         self.cumulative_rollout_steps = 0.0
@@ -113,44 +114,8 @@ class Trainer:
     # ----------------------------------------------------------------------------------------------------
     # setup
 
-    def _draw_bootstrap(self) -> torch.Tensor:
-        """Per-head bootstrap counts over training windows, shape (E, num_windows), drawn from the seed."""
-        rng = np.random.default_rng(self.config.seed)
-        num_windows = self.train_windows.num_windows
-        members = self.model.num_members
-        counts = np.stack(
-            [np.bincount(rng.integers(0, num_windows, num_windows), minlength=num_windows) for _ in range(members)]
-        )
-        return torch.as_tensor(counts, dtype=torch.float32, device=self.device)
-
     # ----------------------------------------------------------------------------------------------------
     # one iteration
-
-    def _minibatch_loss(
-        self, windows: WindowData, minibatch: Minibatch, schedule: HorizonSchedule, record: bool
-    ) -> tuple[dict[str, torch.Tensor], int, list[float]]:
-        """Loss terms (means over the executed steps), executed steps and per-step uncertainty of one minibatch."""
-        batch = windows.batch(minibatch.ids)
-        terms: dict[str, list[torch.Tensor]] = {}
-
-        def on_step(step: int, prediction: Prediction, target_row: int) -> None:
-            losses = minibatch.step_losses(prediction, batch, target_row, self.config.loss.state, self.informative_dims)
-            for name, value in losses.items():
-                terms.setdefault(name, []).append(value)
-
-        stats = autoregressive_rollout(
-            self.model,
-            batch.states,
-            batch.actions,
-            self.config.data.history,
-            schedule.max_steps,
-            schedule=schedule,
-            on_step=on_step,
-            record_uncertainty=record,
-            reduce_batch_mean=minibatch.global_mean,
-        )
-        losses = {name: torch.stack(values).mean() for name, values in terms.items()}
-        return losses, stats.executed_steps, stats.batch_uncertainty
 
     def _loss_weight(self, name: str) -> float:
         return {
@@ -182,7 +147,9 @@ class Trainer:
         tally = IterationTally(self.config.data.forecast)
         for _ in range(self.config.optim.minibatches_per_iteration):
             minibatch = draw_minibatch(self.generator, self.train_windows.num_windows, batch_size, counts)
-            losses, steps, uncertainty = self._minibatch_loss(self.train_windows, minibatch, horizon, record)
+            losses, steps, uncertainty = minibatch_loss(
+                self.model, self.train_windows, minibatch, horizon, self.config, self.informative_dims, record
+            )
             weighted = torch.stack([self._loss_weight(name) * value for name, value in losses.items()])
             self._optimizer_step(weighted.sum())
             flops = training_flops(self.model, batch_size, history, steps)
