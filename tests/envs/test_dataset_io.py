@@ -75,6 +75,17 @@ def minari_ant_dataset(root: Path, dataset_id: str, steps: int, **env_options: o
     env.action_space.seed(0)
     buffers, observations = [], [env.reset(seed=0)[0]]
     actions, rewards, terminations, truncations = [], [], [], []
+
+    def episode() -> EpisodeBuffer:
+        return EpisodeBuffer(
+            id=len(buffers),
+            observations=np.array(observations),
+            actions=np.array(actions),
+            rewards=rewards,
+            terminations=terminations,
+            truncations=truncations,
+        )
+
     for _ in range(steps):
         action = env.action_space.sample()
         observation, reward, terminated, truncated, _ = env.step(action)
@@ -84,28 +95,10 @@ def minari_ant_dataset(root: Path, dataset_id: str, steps: int, **env_options: o
         terminations.append(terminated)
         truncations.append(truncated)
         if terminated or truncated:
-            buffers.append(
-                EpisodeBuffer(
-                    id=len(buffers),
-                    observations=np.array(observations),
-                    actions=np.array(actions),
-                    rewards=rewards,
-                    terminations=terminations,
-                    truncations=truncations,
-                )
-            )
+            buffers.append(episode())
             observations, actions, rewards, terminations, truncations = [env.reset()[0]], [], [], [], []
     if actions:
-        buffers.append(
-            EpisodeBuffer(
-                id=len(buffers),
-                observations=np.array(observations),
-                actions=np.array(actions),
-                rewards=rewards,
-                terminations=terminations,
-                truncations=truncations,
-            )
-        )
+        buffers.append(episode())
     with pytest.MonkeyPatch.context() as patch, pytest.warns(UserWarning):
         patch.setenv("MINARI_DATASETS_PATH", str(root))
         minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="random")
