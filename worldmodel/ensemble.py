@@ -9,7 +9,16 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+
+# Output widths are padded to a multiple of this many floats for the matmul and sliced back: an odd width runs
+# the batched matmul far below peak (Ant's 211 outputs at N = 4096: 21 ms, padded to 216: 14 ms; BENCHMARKS.md).
+_WIDTH_ALIGN = 8
+# On the CPU a batched matmul parallelizes over its E members, so E = 5 on 2 threads leaves a thread idle for a
+# fifth of the time; rows are split so that the member count times the split is a multiple of the threads,
+# where each piece keeps at least this many rows (smaller pieces lose more than the balance gains).
+_MIN_SPLIT_ROWS = 512
 
 
 def ensemble_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
@@ -23,11 +32,30 @@ def ensemble_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     Returns:
         (E, N, O).
     """
+    members, inputs, outputs = weight.shape
+    pad = -outputs % _WIDTH_ALIGN
+    if pad:
+        weight, bias = F.pad(weight, (0, pad)), F.pad(bias, (0, pad))
+    width = outputs + pad
     if x.dim() == 2:
-        members, inputs, outputs = weight.shape
-        flat = x @ weight.transpose(0, 1).reshape(inputs, members * outputs)
-        return flat.view(-1, members, outputs).transpose(0, 1) + bias
-    return torch.baddbmm(bias, x, weight)
+        flat = x @ weight.transpose(0, 1).reshape(inputs, members * width)
+        out = flat.view(-1, members, width).transpose(0, 1) + bias
+    else:
+        out = _batched_affine(x, weight, bias)
+    return out[..., :outputs] if pad else out
+
+
+def _batched_affine(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """``baddbmm`` of (E, N, I) by (E, I, O), rows split into k pieces per member where that balances threads."""
+    members, rows = x.shape[0], x.shape[1]
+    threads = torch.get_num_threads() if x.device.type == "cpu" else 1
+    split = threads // math.gcd(members, threads)
+    if split == 1 or rows % split or rows // split < _MIN_SPLIT_ROWS:
+        return torch.baddbmm(bias, x, weight)
+    pieces = x.reshape(members * split, rows // split, x.shape[2])
+    weight = weight.unsqueeze(1).expand(-1, split, -1, -1).flatten(0, 1)
+    bias = bias.unsqueeze(1).expand(-1, split, -1, -1).flatten(0, 1)
+    return torch.baddbmm(bias, pieces, weight).view(members, rows, -1)
 
 
 def _init_uniform(tensor: Tensor, fan_in: int) -> None:

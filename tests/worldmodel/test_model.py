@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
+from worldmodel import ensemble
 from worldmodel.errors import ConfigError
 from worldmodel.flops import ModelFlops, gru_step_flops, training_flops
 from worldmodel.losses import auxiliary_losses, gaussian_nll, mse, state_loss
@@ -195,7 +196,10 @@ def test_losses_match_hand_computation() -> None:
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
-def test_analytic_flops_match_flop_counter(name: str) -> None:
+def test_analytic_flops_match_flop_counter(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The analytic counts are the model's own matmuls; the zero columns that pad an output width for speed
+    # are not model FLOPs, so the counter runs without padding (test_padded_width_gives_the_same_numbers).
+    monkeypatch.setattr(ensemble, "_WIDTH_ALIGN", 1)
     model = _model(name)
     flops = ModelFlops.of(model)
     states, actions = _history()
@@ -208,6 +212,23 @@ def test_analytic_flops_match_flop_counter(name: str) -> None:
     assert flops.window_training(T, 3) == 3 * (flops.encode(T) + 2 * flops.step())
     assert training_flops(model, 10, T, 3) == 10 * flops.window_training(T, 3)
     assert gru_step_flops(D + A, 16, 1) == 2 * 3 * ((D + A) * 16 + 16 * 16)
+
+
+@pytest.mark.parametrize("rows", [3, 1024])
+@pytest.mark.parametrize("shared", [True, False])
+def test_padded_width_gives_the_same_numbers(rows: int, shared: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    generator = torch.Generator().manual_seed(0)
+    weight = torch.randn(5, 16, 11, generator=generator)  # 11 outputs: padded to 16
+    bias = torch.randn(5, 1, 11, generator=generator)
+    x = torch.randn(rows, 16, generator=generator) if shared else torch.randn(5, rows, 16, generator=generator)
+    padded = ensemble.ensemble_linear(x, weight, bias)
+    monkeypatch.setattr(ensemble, "_WIDTH_ALIGN", 1)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 1)  # no row split either: the plain baddbmm
+    plain = ensemble.ensemble_linear(x, weight, bias)
+    assert padded.shape == plain.shape == (5, rows, 11)
+    # the same products, but the BLAS may block a padded or split matmul differently: float32 sums of 16 products
+    # of size ~4 then differ in their last bits (seen: 1.7e-6), far below any modelled effect
+    torch.testing.assert_close(padded, plain, rtol=1e-5, atol=1e-5)
 
 
 def _linear_system(n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
