@@ -133,7 +133,7 @@ class ImaginationEnv(VecEnv):
         self.starts = StartSampler(windows, config.history, config.seed)
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
         self._context_generator = torch.Generator(device=self.device).manual_seed(config.seed + CONTEXT_SEED_OFFSET)
-        self.rollout = ModelRolloutState(self.model, self.num_envs, self.device)
+        self.rollout = ModelRolloutState(self.model, self.num_envs, self.device, config.compile_step)
         self.cfg = self.describe()
 
         n = self.num_envs

@@ -74,6 +74,10 @@ class ImaginationConfig:
     """Seeds the start-span draws (NumPy) and the head draws and samples (torch, on the device)."""
     device: str = "auto"
     """``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``; the world model is moved there."""
+    compile_step: bool = False
+    """``torch.compile`` the world model's step, which fuses the GRU gates and the heads' elementwise work
+    (BENCHMARKS.md: the paper model's step at N = 4096 on 2 CPU threads). The first step compiles (seconds on a
+    CPU, needs a C++ compiler there); the numbers equal the eager step's to float rounding."""
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))

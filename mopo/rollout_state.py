@@ -28,11 +28,14 @@ class ModelRolloutState:
         model: The world model (on ``device``).
         num_envs: N.
         device: Where the tensors live.
+        compile_step: ``torch.compile`` the model's step (``ImaginationConfig.compile_step``); every step has the
+            same shapes, so it compiles once.
     """
 
-    def __init__(self, model: WorldModel, num_envs: int, device: torch.device) -> None:
+    def __init__(self, model: WorldModel, num_envs: int, device: torch.device, compile_step: bool = False) -> None:
         config = model.config
         self.model = model
+        self._step = torch.compile(model.step, dynamic=False) if compile_step else model.step
         self.num_envs = num_envs
         self.num_members = model.num_members
         self.per_member = config.backbone == "independent" or config.feedback == "per_head"
@@ -54,7 +57,7 @@ class ModelRolloutState:
             observed: The normalized state the policy observes (N, D); fed only with one stream.
             action: Normalized action (N, A).
         """
-        return self.model.step(self.hidden, self.fed if self.per_member else observed, action)
+        return self._step(self.hidden, self.fed if self.per_member else observed, action)
 
     def commit(self, hidden: Tensor, fed: Tensor | None) -> None:
         """Takes the step: the new hidden state and, with member streams, the fed states (E, N, D)."""

@@ -143,6 +143,31 @@ def _mlp_parameters(sizes: list[int]) -> int:
     return sum((a + 1) * b for a, b in itertools.pairwise(sizes))
 
 
+def gru_step(gru: nn.GRU, x: Tensor, hidden: Tensor) -> Tensor:
+    """One time step of a multi-layer ``nn.GRU`` (its parameters, its gate equations) written out as ops.
+
+    The same numbers as ``gru(x.unsqueeze(1), hidden)`` to float rounding, but as plain matmuls and elementwise
+    ops, which ``torch.compile`` fuses (``nn.GRU`` is one opaque kernel to it) and which skip ``nn.GRU``'s
+    per-call sequence handling. x (B, I), hidden (layers, B, H) -> the new hidden (layers, B, H); the top
+    layer is the output.
+    """
+    layer_input, states = x, []
+    for layer in range(gru.num_layers):
+        previous = hidden[layer]
+        input_gates = torch.addmm(
+            getattr(gru, f"bias_ih_l{layer}"), layer_input, getattr(gru, f"weight_ih_l{layer}").t()
+        )
+        hidden_gates = torch.addmm(getattr(gru, f"bias_hh_l{layer}"), previous, getattr(gru, f"weight_hh_l{layer}").t())
+        i_r, i_z, i_n = input_gates.chunk(3, dim=-1)
+        h_r, h_z, h_n = hidden_gates.chunk(3, dim=-1)
+        reset = torch.sigmoid(i_r + h_r)
+        update = torch.sigmoid(i_z + h_z)
+        candidate = torch.tanh(i_n + reset * h_n)
+        layer_input = candidate + update * (previous - candidate)
+        states.append(layer_input)
+    return torch.stack(states)
+
+
 class WorldModel(nn.Module):
     """GRU world model with E Gaussian prediction heads (paper, Method; RWM-U of Li et al. 2025).
 
@@ -266,12 +291,12 @@ class WorldModel(nn.Module):
             members, batch = state.shape[:2]
             if hidden.shape[1] == batch:
                 hidden = hidden.unsqueeze(1).expand(-1, members, -1, -1).reshape(hidden.shape[0], -1, hidden.shape[-1])
-            x = torch.cat([state, action.expand(members, *action.shape)], dim=-1).reshape(members * batch, 1, -1)
-            outputs, hidden = self.gru(x, hidden)
-            features = outputs[:, 0].reshape(members, batch, -1)
+            x = torch.cat([state, action.expand(members, *action.shape)], dim=-1).reshape(members * batch, -1)
+            hidden = gru_step(self.gru, x, hidden)
+            features = hidden[-1].reshape(members, batch, -1)
         elif self.config.backbone == "shared":
-            outputs, hidden = self.gru(torch.cat([state, action], dim=-1).unsqueeze(1), hidden)
-            features = outputs[:, 0]
+            hidden = gru_step(self.gru, torch.cat([state, action], dim=-1), hidden)
+            features = hidden[-1]
         else:
             if per_member:
                 action = action.expand(self.num_members, *action.shape)

@@ -219,6 +219,20 @@ def test_same_seed_same_rollout(make_env) -> None:
         assert torch.equal(a, b)
 
 
+def test_the_compiled_step_gives_the_eager_numbers(make_env) -> None:
+    eager, compiled = make_env(episode_length=3), make_env(episode_length=3, compile_step=True)
+    for i in range(5):  # past a time-out, so resets (eager history encoding) run between compiled steps
+        actions = random_actions(eager, i)
+        obs_e, reward_e, done_e, extras_e = eager.step(actions)
+        obs_c, reward_c, done_c, extras_c = compiled.step(actions)
+        assert torch.equal(done_e, done_c)
+        # fused kernels round differently from eager ops: float32 differences of a few ulps (seen: < 1e-6)
+        for a, b in ((obs_e["policy"], obs_c["policy"]), (reward_e, reward_c), (eager.hidden, compiled.hidden)):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(extras_e["uncertainty"], extras_c["uncertainty"], rtol=1e-4, atol=1e-7)
+    assert compiled.describe()["imagination"]["compile_step"] is True
+
+
 def test_make_imagination_env_uses_the_models_data(world_model, task) -> None:
     env = make_imagination_env(ImaginationConfig(num_envs=4, device="cpu", start_split="val"), world_model, task)
     assert env.num_envs == 4 and env.describe()["start_segments"] >= 1
