@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 
 from envs.collect import CollectConfig, collect
+from mopo.cells import CellsConfig
 from mopo.compare import Cell, compare_cells
 from mopo.mopo_config import MopoConfig
 from mopo.report import comparison_section
@@ -35,7 +36,7 @@ from worldmodel.errors import ConfigError
 from worldmodel.evaluate import EvalConfig, evaluate_runs
 from worldmodel.io import atomic_write_json, atomic_write_text, provenance
 from worldmodel.lock import FolderLock
-from worldmodel.ranges import bounded, check_ranges
+from worldmodel.ranges import bounded
 from worldmodel.train_config import TrainConfig
 from worldmodel.trainer import Trainer
 
@@ -50,8 +51,14 @@ def _ant_quick(variant: str) -> Variant:
 
 
 @dataclass
-class PipelineConfig:
-    """One end-to-end run; each stage is configured by its own YAML, as with the single commands."""
+class PipelineConfig(CellsConfig):
+    """One end-to-end run; each stage is configured by its own YAML, as with the single commands.
+
+    ``backend``, ``ray_address``, ``cell_cpus``, ``cell_gpus`` (:class:`~mopo.cells.CellsConfig`) say where the
+    world models of the comparison train: with ``backend: ray`` the world model and its baseline (and the
+    further comparison seeds) are cells trained at once, as many as Ray's CPUs allow, before the sweep; with
+    ``local`` one after another. The sweep's cells run where its own config says.
+    """
 
     out: str = "runs/pipeline/ant_quick"
     """Folder of every stage (collect/, world_model/, world_model_eval/, sweep/) and of report/."""
@@ -80,7 +87,7 @@ class PipelineConfig:
     """Open-loop steps of the world model's long-horizon RMSE (the imagination depth)."""
 
     def __post_init__(self) -> None:
-        check_ranges(self)
+        super().__post_init__()
         for name in ("collect", "sweep"):
             if not Path(getattr(self, name)).is_file():
                 raise ConfigError(f"pipeline.{name}: config file {getattr(self, name)} does not exist")
@@ -134,16 +141,13 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         timings = _Timings(out)
         dataset_path = out / "collect" / "dataset"
         collect_config = _collect_stage(config, out, timings, progress)
+        # On Ray the comparison trains the world model beside its baseline, so the world-model stage then finds
+        # it finished; locally the world model trains first and the comparison reads it back.
+        together = bool(config.baseline_world_model) and config.backend == "ray"
+        comparison = _compare_stage(config, out, dataset_path, timings, progress) if together else None
         wm_config = _world_model_stage(config, out, dataset_path, timings, progress)
-        comparison = None
-        if config.baseline_world_model:
-            start = time.perf_counter()
-            cells = comparison_cells(config, out, dataset_path, wm_config.seed)
-            compare_progress = _reporter(progress, "compare")
-            comparison = compare_cells(
-                cells, out / "compare", long_horizon=config.long_horizon, progress=compare_progress
-            )
-            timings.record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
+        if config.baseline_world_model and not together:
+            comparison = _compare_stage(config, out, dataset_path, timings, progress)
         start = time.perf_counter()
         wm_eval = evaluate_runs(
             EvalConfig(
@@ -204,6 +208,23 @@ def _world_model_stage(
     trainer.fit()
     timings.record("world_model_s", start, ran)
     return wm_config
+
+
+def _compare_stage(
+    config: PipelineConfig, out: Path, dataset_path: Path, timings: _Timings, progress: ProgressCallback | None
+) -> dict[str, Any]:
+    """Trains (or reads back) the comparison's cells on ``config``'s backend and compares them in ``out/compare``."""
+    start = time.perf_counter()
+    world_model = as_variant(config.world_model)
+    overrides = [*world_model.overrides, *config.world_model_overrides, f"data.path={dataset_path}"]
+    seed = load_config(TrainConfig, world_model.files, overrides).seed
+    cells = comparison_cells(config, out, dataset_path, seed)
+    engine = CellsConfig(config.backend, config.ray_address, config.cell_cpus, config.cell_gpus)
+    comparison = compare_cells(
+        cells, out / "compare", long_horizon=config.long_horizon, progress=_reporter(progress, "compare"), engine=engine
+    )
+    timings.record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
+    return comparison
 
 
 def _sweep_stage(

@@ -11,11 +11,11 @@ import mopo.pipeline
 import mopo.sweep
 from mopo.cli import main
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.config import parse_overrides
+from worldmodel.config import load_config, parse_overrides
 
 
-@pytest.mark.slow
-def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
+def _tiny_pipeline(tmp_path: Path) -> list[str]:
+    """The ``mopo pipeline`` arguments of a tiny Ant job in ``tmp_path/out``."""
     collect = (
         "task: ant\nnum_envs: 4\niterations: 2\nnum_steps_per_env: 64\nmax_segment_length: 48\ntensorboard: false\n"
     )
@@ -40,6 +40,13 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
         f"sweep={tmp_path / 'sweep.yaml'}",
         "long_horizon=16",
     ]
+    return args
+
+
+@pytest.mark.slow
+def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
+    args = _tiny_pipeline(tmp_path)
+    out = tmp_path / "out"
     assert main(args) == 0
     report = (out / "report" / "report.md").read_text()
     assert "## MOPO-PPO λ sweep" in report and "| 0 | 1 |" in report and "| 1 | 1 |" in report
@@ -66,3 +73,23 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
     before = [path.stat().st_mtime_ns for path in trained]
     assert main(args) == 0
     assert [path.stat().st_mtime_ns for path in trained] == before
+
+
+@pytest.mark.slow
+def test_on_ray_the_world_model_trains_beside_its_baseline(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        updates: list[tuple[str, dict]] = []
+        args = _tiny_pipeline(tmp_path)
+        config = load_config(mopo.pipeline.PipelineConfig, None, [*args[1:], "backend=ray"])
+        mopo.pipeline.run_pipeline(config, progress=lambda stage, info: updates.append((stage, info)))
+    finally:
+        ray.shutdown()
+    # Both world models were cells of the comparison (trained there, on Ray); the world-model stage found its
+    # model finished and reported no training iteration.
+    done = {info["variant"] for stage, info in updates if stage == "compare" and info.get("status") == "done"}
+    assert done == {"wm", "wm_fixed16"}
+    assert not [info for stage, info in updates if stage == "world_model"]
+    out = tmp_path / "out"
+    assert (out / "report" / "report.md").exists() and (out / "world_model" / "cell.json").exists()
