@@ -14,6 +14,7 @@ import gymnasium
 import numpy as np
 import torch
 
+from envs.batched_gym import GymPhysics, gym_reset_noise
 from envs.task import StateLayout, Task
 
 ANT27_SIZES = {
@@ -26,6 +27,8 @@ ANT27_SIZES = {
 }
 ANT27_LAYOUT = StateLayout.from_sizes(ANT27_SIZES)
 ANT_LAYOUT = StateLayout.from_sizes({**ANT27_SIZES, "contact_forces": 78})
+TORSO_BODY = 1
+"""Body id of the torso in Ant-v5's model (gymnasium's ``main_body``)."""
 
 
 class AntTask(Task):
@@ -78,6 +81,7 @@ class AntTask(Task):
     ctrl_cost_weight = 0.5
     contact_cost_weight = 5e-4
     contact_force_range = (-1.0, 1.0)
+    reset_noise_scale = 0.1
     env_options: ClassVar[dict[str, Any]] = {}
     """Keyword arguments of ``gymnasium.make`` beyond the time limit (subclasses change the variant)."""
 
@@ -143,12 +147,25 @@ class AntTask(Task):
             raise ValueError(
                 f"{self.name}: set_state needs a finite state of shape ({self.state_dim},), got {state.shape}"
             )
+        qpos, qvel = self.physics_from_states(state[None])
+        env.unwrapped.set_state(qpos[0], qvel[0])
+
+    def physics_from_states(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """qpos (M, 15) = [0, 0, state qpos part] and qvel (M, 14) of task states (M, D), as :meth:`set_state`.
+
+        Raises:
+            ValueError: If ``states`` is not a finite (M, D) array.
+        """
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self.state_dim or not np.isfinite(states).all():
+            raise ValueError(f"{self.name}: states must be finite, of shape (M, {self.state_dim}), got {states.shape}")
         layout = self.layout
-        qpos = np.concatenate(
-            [np.zeros(2), state[layout.torso_height], state[layout.torso_orientation], state[layout.joint_pos]]
+        position = [states[:, layout.torso_height], states[:, layout.torso_orientation], states[:, layout.joint_pos]]
+        qpos = np.concatenate([np.zeros((len(states), 2)), *position], axis=1)
+        qvel = np.concatenate(
+            [states[:, layout.torso_lin_vel], states[:, layout.torso_ang_vel], states[:, layout.joint_vel]], axis=1
         )
-        qvel = np.concatenate([state[layout.torso_lin_vel], state[layout.torso_ang_vel], state[layout.joint_vel]])
-        env.unwrapped.set_state(qpos, qvel)
+        return qpos, qvel
 
     def state_from_env(self, env: gymnasium.Env, obs: np.ndarray) -> np.ndarray:
         """The Ant state is the observation itself. Returns a float64 copy (D,)."""
@@ -167,6 +184,9 @@ class Ant27Task(AntTask):
     forward-velocity approximation) and the reward has no term the state cannot explain. This is also the reward
     the MBPO/MOPO Ant numbers were obtained with: under mujoco-py 2.x, ``cfrc_ext`` read as zero, so Ant-v2's
     contact cost was zero.
+
+    Its simulators can step together (:class:`~envs.batched_gym.BatchedGymStepper`, through the ``gym_*`` methods)
+    with gymnasium's own numbers; those of ``ant`` cannot (its contact forces, see :mod:`envs.batched_gym`).
     """
 
     name = "ant27"
@@ -178,3 +198,33 @@ class Ant27Task(AntTask):
     def contact_terms(self, next_state: torch.Tensor) -> dict[str, torch.Tensor]:
         """No contact term (class docstring)."""
         return {}
+
+    # Batched gymnasium side (NumPy over M envs, gymnasium's order of operations; used by envs.batched_gym)
+
+    def gym_reset_physics(
+        self, rng: np.random.Generator, init_qpos: np.ndarray, init_qvel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Ant-v5's ``reset_model`` draws: qpos (15,), qvel (14,)."""
+        return gym_reset_noise(rng, init_qpos, init_qvel, self.reset_noise_scale)
+
+    def gym_states(self, physics: GymPhysics, previous: GymPhysics | None) -> np.ndarray:
+        """Ant-v5's observation without contact forces: qpos[2:] and qvel. Shape: (M, 27)."""
+        return np.concatenate([physics.qpos[:, 2:], physics.qvel], axis=1)
+
+    def gym_rewards(self, previous: GymPhysics, physics: GymPhysics, actions: np.ndarray) -> np.ndarray:
+        """Ant-v5's reward (M,): torso x displacement / dt + healthy - ctrl cost (contact cost weight 0)."""
+        x_velocity = (physics.xpos[:, TORSO_BODY, 0] - previous.xpos[:, TORSO_BODY, 0]) / self.dt
+        rewards = x_velocity * self.forward_reward_weight + self._gym_healthy(physics) * self.healthy_reward_weight
+        # costs = ctrl + contact; the contact cost is 0 * sum(clip(cfrc_ext)**2), exactly 0 for finite forces
+        return rewards - self.ctrl_cost_weight * np.sum(np.square(actions), axis=-1)
+
+    def gym_terminated(self, physics: GymPhysics) -> np.ndarray:
+        """Ant-v5's ``terminated``: not healthy. Shape: (M,) bool."""
+        return ~self._gym_healthy(physics)
+
+    def _gym_healthy(self, physics: GymPhysics) -> np.ndarray:
+        """Ant-v5's ``is_healthy``: qpos and qvel finite and torso z within ``healthy_z_range``. (M,) bool."""
+        finite = np.isfinite(physics.qpos).all(axis=1) & np.isfinite(physics.qvel).all(axis=1)
+        low, high = self.healthy_z_range
+        height = physics.qpos[:, 2]
+        return finite & (low <= height) & (height <= high)

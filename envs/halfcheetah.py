@@ -13,6 +13,7 @@ import gymnasium
 import numpy as np
 import torch
 
+from envs.batched_gym import GymPhysics, gym_reset_noise
 from envs.task import StateLayout, Task
 
 HALFCHEETAH_LAYOUT = StateLayout.from_sizes(
@@ -73,6 +74,9 @@ class HalfCheetahTask(Task):
 
     Reward = ``forward + ctrl``: ``forward = step_x_velocity(next_state)`` (weight 1, gymnasium's
     ``reward_forward``), ``ctrl = -0.1 * sum(action**2)`` (gymnasium's ``reward_ctrl``); both exact.
+
+    Its simulators can step together (:class:`~envs.batched_gym.BatchedGymStepper`, through the ``gym_*`` methods)
+    with gymnasium's own numbers.
     """
 
     name = "halfcheetah"
@@ -87,6 +91,7 @@ class HalfCheetahTask(Task):
     env_id = "HalfCheetah-v5"
     forward_reward_weight = 1.0
     ctrl_cost_weight = 0.1
+    reset_noise_scale = 0.1
 
     def make_env(self, seed: int | None = None) -> gymnasium.Env:
         """``HalfCheetah-v5`` (1000-step time limit) with the 18-dim state as observation; reset once with ``seed``."""
@@ -131,11 +136,51 @@ class HalfCheetahTask(Task):
         state = np.asarray(state, dtype=np.float64)
         if state.shape != (self.state_dim,) or not np.isfinite(state).all():
             raise ValueError(f"halfcheetah: set_state needs a finite state of shape (18,), got {state.shape}")
-        layout = self.layout
-        qpos = np.concatenate([np.zeros(1), state[layout.root_z], state[layout.root_pitch], state[layout.joint_pos]])
-        qvel = np.concatenate([state[layout.root_vel], state[layout.joint_vel]])
-        env.unwrapped.set_state(qpos, qvel)
+        qpos, qvel = self.physics_from_states(state[None])
+        env.unwrapped.set_state(qpos[0], qvel[0])
 
     def state_from_env(self, env: gymnasium.Env, obs: np.ndarray) -> np.ndarray:
         """The observation of :meth:`make_env`'s env is the state. Returns a float64 copy (18,)."""
         return np.array(obs, dtype=np.float64)
+
+    def physics_from_states(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """qpos (M, 9) = [0, state qpos part] and qvel (M, 9) of states (M, 18), as :meth:`set_state`.
+
+        Raises:
+            ValueError: If ``states`` is not a finite (M, 18) array.
+        """
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self.state_dim or not np.isfinite(states).all():
+            raise ValueError(f"halfcheetah: states must be finite, of shape (M, 18), got {states.shape}")
+        layout = self.layout
+        position = [states[:, layout.root_z], states[:, layout.root_pitch], states[:, layout.joint_pos]]
+        qpos = np.concatenate([np.zeros((len(states), 1)), *position], axis=1)
+        qvel = np.concatenate([states[:, layout.root_vel], states[:, layout.joint_vel]], axis=1)
+        return qpos, qvel
+
+    # Batched gymnasium side (NumPy over M envs, gymnasium's order of operations; used by envs.batched_gym)
+
+    def gym_reset_physics(
+        self, rng: np.random.Generator, init_qpos: np.ndarray, init_qvel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """HalfCheetah-v5's ``reset_model`` draws: qpos (9,), qvel (9,)."""
+        return gym_reset_noise(rng, init_qpos, init_qvel, self.reset_noise_scale)
+
+    def gym_states(self, physics: GymPhysics, previous: GymPhysics | None) -> np.ndarray:
+        """The state (M, 18) of :meth:`make_env`'s env: qpos[1:], qvel and the step's x-velocity (qvel[0] after a
+        reset)."""
+        step_x_velocity = physics.qvel[:, :1] if previous is None else self._gym_x_velocity(previous, physics)[:, None]
+        return np.concatenate([physics.qpos[:, 1:], physics.qvel, step_x_velocity], axis=1)
+
+    def gym_rewards(self, previous: GymPhysics, physics: GymPhysics, actions: np.ndarray) -> np.ndarray:
+        """HalfCheetah-v5's reward (M,): forward - ctrl cost."""
+        forward = self.forward_reward_weight * self._gym_x_velocity(previous, physics)
+        return forward - self.ctrl_cost_weight * np.sum(np.square(actions), axis=-1)
+
+    def gym_terminated(self, physics: GymPhysics) -> np.ndarray:
+        """HalfCheetah never terminates: all False. Shape: (M,) bool."""
+        return np.zeros(len(physics.qpos), dtype=bool)
+
+    def _gym_x_velocity(self, previous: GymPhysics, physics: GymPhysics) -> np.ndarray:
+        """HalfCheetah-v5's ``x_velocity``: (qpos[0] after - before) / dt. Shape: (M,)."""
+        return (physics.qpos[:, 0] - previous.qpos[:, 0]) / self.dt

@@ -3,11 +3,13 @@
 Every loop that steps a task's simulators goes through a :class:`TaskStepper`: the rsl-rl vectorized envs
 (:class:`~envs.vec_env.GymVecEnv`, :class:`~envs.batched_sim.BatchedVecEnv`, both :class:`TaskVecEnv`) and the
 simulator side of the policy evaluation (:class:`~mopo.dynamics.SimulatorBackend`). A stepper only moves physics:
-it clips nothing, counts nothing and never resets on its own. Two implementations:
+it clips nothing, counts nothing and never resets on its own. Three implementations:
 
 - :class:`GymStepper` (here): one ``task.make_env()`` per env, stepped in a Python loop (any task);
 - :class:`~envs.batched_sim.BatchedStepper`: all N envs in one ``mujoco.rollout`` call (tasks with a batched
-  physics side, :class:`~envs.batched_sim.BatchedPhysicsTask`: ANYmal).
+  physics side, :class:`~envs.batched_sim.BatchedPhysicsTask`: ANYmal);
+- :class:`~envs.batched_gym.BatchedGymStepper`: all N envs in one ``mujoco.batch`` call, with :class:`GymStepper`'s
+  numbers (gymnasium tasks with a batched side, :class:`~envs.batched_gym.BatchedGymTask`: ant27, HalfCheetah).
 
 Episode semantics (documented once, here; :class:`EpisodeCounter` implements them):
 

@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from envs import batched_gym
+from envs.batched_gym import BatchedGymStepper, BatchedGymTask
 from envs.batched_sim import BatchedPhysicsTask, BatchedStepper
 from envs.stepping import GymStepper, TaskStepper
 from envs.task import Task, check_dataset_fits, task_class
@@ -85,15 +87,20 @@ class DynamicsBackend(Protocol):
 class SimulatorBackend:
     """N MuJoCo simulators of ``task`` behind a :class:`~envs.stepping.TaskStepper`.
 
-    Batched (``batched=True``, the default where the task has a batched physics side,
-    :class:`~envs.batched_sim.BatchedPhysicsTask`: ANYmal), all N envs step in one ``mujoco.rollout`` call
-    (:class:`~envs.batched_sim.BatchedStepper`); per env (``batched=False``, every task), ``task.make_env()``
-    simulators step in a Python loop (:class:`~envs.stepping.GymStepper`). Both make the same physics calls: the
-    batched simulator's rollout starts every env's step from the same full physics state with a zero solver warm
-    start, exactly as the per-env ANYmal simulator (a one-env :class:`~envs.batched_sim.BatchedSim`) does, so the two
-    give identical numbers (tests/mopo/test_dynamics.py). Gymnasium tasks (Ant, HalfCheetah) have no batched side:
-    ``mujoco.rollout`` would drop the warm start that gymnasium's ``mj_step`` carries between steps (numbers equal
-    only to solver tolerance) and their observations need ``mj_rnePostConstraint`` after the step.
+    Batched (``batched=True``, the default where the task has a batched side), all N envs step in one C call; per
+    env (``batched=False``, every task), ``task.make_env()`` simulators step in a Python loop
+    (:class:`~envs.stepping.GymStepper`). The two give identical numbers (tests/mopo/test_dynamics.py,
+    tests/envs/test_batched_gym.py):
+
+    - ANYmal (:class:`~envs.batched_sim.BatchedPhysicsTask`): one ``mujoco.rollout`` call
+      (:class:`~envs.batched_sim.BatchedStepper`), which starts every env's step from the same full physics state
+      with a zero solver warm start, exactly as the per-env ANYmal simulator (a one-env
+      :class:`~envs.batched_sim.BatchedSim`) does;
+    - gymnasium tasks with a batched side (:class:`~envs.batched_gym.BatchedGymTask`: ``ant27``, ``halfcheetah``):
+      one ``mujoco.batch`` call (:class:`~envs.batched_gym.BatchedGymStepper`), which carries the warm start in the
+      state as gymnasium's ``MjData`` does (MuJoCo 4.1 and newer; with an older MuJoCo they step per env).
+      ``ant`` (105 dims) has none: its contact forces need
+      ``mj_rnePostConstraint`` per env after the step (:mod:`envs.batched_gym`).
 
     Every :meth:`reset` first resets env i with ``seed + i`` (clearing the simulator's time limit and solver warm
     start, so an evaluation does not depend on earlier ones), then puts it into the history's last state. An env
@@ -130,11 +137,14 @@ class SimulatorBackend:
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"SimulatorBackend: num_envs must be >= 1, got {num_envs}")
-        has_batched = isinstance(task, BatchedPhysicsTask)
+        has_batched = isinstance(task, BatchedPhysicsTask) or (
+            isinstance(task, BatchedGymTask) and batched_gym.AVAILABLE
+        )
         if batched and not has_batched:
             raise ValueError(
                 f"SimulatorBackend: batched=True needs a task with a batched physics side (envs.batched_sim."
-                f"BatchedPhysicsTask, e.g. anymal); {task.name!r} has none, use batched=False"
+                f"BatchedPhysicsTask or envs.batched_gym.BatchedGymTask, e.g. anymal, ant27); {task.name!r} has none, "
+                "use batched=False"
             )
         self.task = task
         self.num_envs = num_envs
@@ -142,9 +152,13 @@ class SimulatorBackend:
         self.normalizer = normalizer.to(self.device)
         self.seed = seed
         self.batched = has_batched if batched is None else batched
-        self.stepper: TaskStepper = (
-            BatchedStepper(task, num_envs, seed) if self.batched else GymStepper(task, num_envs, seed)
-        )
+        self.stepper: TaskStepper
+        if not self.batched:
+            self.stepper = GymStepper(task, num_envs, seed)
+        elif isinstance(task, BatchedPhysicsTask):
+            self.stepper = BatchedStepper(task, num_envs, seed)
+        else:
+            self.stepper = BatchedGymStepper(task, num_envs, seed)
         self._active = np.zeros(num_envs, dtype=bool)
         self._native_reward = task.initial_context(1, "cpu", torch.Generator().manual_seed(0)) is None
 

@@ -1,4 +1,4 @@
-"""SimulatorBackend: the batched simulator and the per-env loop give identical numbers; the freeze after termination."""
+"""SimulatorBackend: batched simulators and the per-env loop give identical numbers; the freeze after termination."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from envs import make_task
+from envs import batched_gym, make_task
+from envs.batched_gym import BatchedGymStepper
+from envs.stepping import GymStepper
 from envs.task import Task
 from mopo.dynamics import SimulatorBackend
 from worldmodel.data import Batch
@@ -64,6 +66,22 @@ def test_batched_anymal_simulator_equals_the_per_env_loop_exactly() -> None:
     assert (together["states"][2:, 0] == together["states"][1, 0]).all()
     assert (together["extra"][1:, 0] == together["extra"][0, 0]).all()
     assert not torch.equal(together["states"][1, 1], together["states"][2, 1])
+
+
+@pytest.mark.skipif(not batched_gym.AVAILABLE, reason="mujoco.batch is new in MuJoCo 4.1")
+@pytest.mark.parametrize("name", ["ant27", "halfcheetah"])
+def test_batched_gymnasium_simulator_equals_the_per_env_loop_exactly(name: str) -> None:
+    task = make_task(name)
+    histories = start_histories(task)
+    normalizer = identity_normalizer(task)
+    per_env = SimulatorBackend(task, NUM_ENVS, normalizer, seed=2, batched=False)
+    batched = SimulatorBackend(task, NUM_ENVS, normalizer, seed=2)
+    assert isinstance(batched.stepper, BatchedGymStepper) and isinstance(per_env.stepper, GymStepper)
+    looped, together = roll(per_env, histories, task), roll(batched, histories, task)
+    # exact: the same mj_step calls on the same integration state (warm start included), gymnasium's arithmetic
+    for key in looped:
+        assert torch.equal(looped[key], together[key]), key
+    np.testing.assert_array_equal(together["states"][0].numpy(), histories.states[:, -1].numpy())
 
 
 def test_gymnasium_tasks_step_per_env_and_refuse_batched() -> None:
