@@ -2,13 +2,15 @@
 
 A paper-size world model with random weights (2 x 256 GRU, 5 heads of [256, 256], termination head) steps N
 imagined Ant envs (policy actions uniform in [-1, 1], drawn up front); start histories come from a small real
-Ant dataset collected first (rsl-rl PPO in MuJoCo, a few seconds). Reported, all from the same run:
+Ant dataset collected first (rsl-rl PPO in MuJoCo, a few seconds). The model feeds back the ensemble mean
+(``--feedback mean``) or every head its own prediction (``--feedback per_head``: E streams through the GRU, as the
+shipped ANYmal-D configs do); every row names its feedback. Reported, all from the same run:
 
 - ``env steps/s``: N x steps / time of ``ImaginationEnv.step`` (prediction, reward, uncertainty, termination,
   resets with history encoding, logs), best of ``--repeats`` blocks of ``--steps`` steps;
-- ``model steps/s``: the same for ``WorldModel.step`` alone; its achieved FLOP/s is ``ModelFlops.step() x N``
-  per step (analytic matmul FLOPs, :mod:`worldmodel.flops`) as a fraction of this machine's fp32 matmul peak
-  (best of several large ``torch.mm``);
+- ``model steps/s``: the same for ``WorldModel.step`` alone (from the env's rollout state: its streams); its
+  achieved FLOP/s is ``ModelFlops.step() x N`` per step (analytic matmul FLOPs, :mod:`worldmodel.flops`, all
+  streams) as a fraction of this device's fp32 matmul peak (best of several large ``torch.mm``, TF32 off);
 - ``resets/step``: envs reset per step. Untouched random weights drift out of the data's range within a few
   steps, so about a sixth of the envs reset (and encode a 31-step history) every step; the ``calm`` rows scale the
   last head layer by 0.01 (same compute, predictions stay near the data, like a trained model's), so resets are
@@ -16,6 +18,7 @@ Ant dataset collected first (rsl-rl PPO in MuJoCo, a few seconds). Reported, all
 - MuJoCo ``Ant-v5`` single-threaded steps/s (random actions, reset at episode end).
 
     python benchmarks/imagination_throughput.py                 # ~1 min on 2 CPU cores
+    python benchmarks/imagination_throughput.py --sizes 256 1024 4096 16384 --feedback per_head
     python benchmarks/imagination_throughput.py --device cuda --sizes 4096 16384
 """
 
@@ -27,9 +30,11 @@ import itertools
 import tempfile
 import time
 from pathlib import Path
+from typing import get_args
 
 import gymnasium
 import torch
+from timing import best_time, matmul_peak, strict_fp32
 
 from envs import make_task
 from envs.collect import CollectConfig, collect
@@ -39,27 +44,8 @@ from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.data import WindowData, split_segments
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.flops import ModelFlops
-from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.model import Feedback, ModelConfig, WorldModel
 from worldmodel.normalizer import Normalizer
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def matmul_peak(device: torch.device, size: int = 4096, repeats: int = 8) -> float:
-    """Best fp32 FLOP/s of ``size x size`` matrix products."""
-    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
-    a @ b
-    best = float("inf")
-    for _ in range(repeats):
-        _sync(device)
-        start = time.perf_counter()
-        a @ b
-        _sync(device)
-        best = min(best, time.perf_counter() - start)
-    return 2 * size**3 / best
 
 
 def mujoco_steps_per_second(steps: int) -> float:
@@ -78,21 +64,9 @@ def mujoco_steps_per_second(steps: int) -> float:
     return steps / elapsed
 
 
-def best_time(fn, device: torch.device, steps: int, repeats: int) -> float:
-    """Best seconds per call over ``repeats`` blocks of ``steps`` calls."""
-    best = float("inf")
-    for _ in range(repeats):
-        _sync(device)
-        start = time.perf_counter()
-        for _ in range(steps):
-            fn()
-        _sync(device)
-        best = min(best, (time.perf_counter() - start) / steps)
-    return best
-
-
 def measure(env: ImaginationEnv, steps: int, repeats: int) -> tuple[float, float, float]:
-    """Seconds per ``env.step`` and per bare ``WorldModel.step`` (best block), and envs reset per step."""
+    """Seconds per ``env.step`` and per bare ``WorldModel.step`` from the env's rollout state (best block), and envs
+    reset per step."""
     device = env.device
     generator = torch.Generator(device=device).manual_seed(0)
     actions = torch.rand(64, env.num_envs, env.num_actions, device=device, generator=generator) * 2 - 1
@@ -108,12 +82,12 @@ def measure(env: ImaginationEnv, steps: int, repeats: int) -> tuple[float, float
     resets = (sum(env.termination_counts().values()) - resets_before) / (calls[0] - calls_before)
     state = env.normalizer.normalize_states(env.state)
     action = env.normalizer.normalize_actions(actions[0])
-    with torch.no_grad():
-        model_time = best_time(lambda: env.model.step(env.hidden, state, action), device, steps, repeats)
+    with torch.no_grad():  # the rollout state feeds its own streams (E x N with per_head) and ignores ``state`` then
+        model_time = best_time(lambda: env.rollout.predict(state, action), device, steps, repeats)
     return env_time, model_time, resets
 
 
-def build(data_dir: Path, device: torch.device) -> tuple[LoadedWorldModel, WindowData]:
+def build(data_dir: Path, device: torch.device, feedback: str) -> tuple[LoadedWorldModel, WindowData]:
     config = CollectConfig(
         num_envs=8, iterations=2, num_steps_per_env=128, max_segment_length=256, tensorboard=False, seed=0
     )
@@ -123,7 +97,9 @@ def build(data_dir: Path, device: torch.device) -> tuple[LoadedWorldModel, Windo
     windows = WindowData(dataset, train_ids, normalizer, 32, 32, 32, device)
     meta = dataset.meta
     torch.manual_seed(0)
-    model = WorldModel(ModelConfig(), meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination)
+    model = WorldModel(
+        ModelConfig(feedback=feedback), meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination
+    )
     return LoadedWorldModel(model.eval(), normalizer, meta, {}, Path("random-weights")), windows
 
 
@@ -134,23 +110,28 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed blocks (best is reported)")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (CPU)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--feedback", choices=get_args(Feedback), default="mean", help="ModelConfig.feedback")
     parser.add_argument("--mujoco-steps", type=int, default=2000)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
+    precision = strict_fp32()
     task = make_task("ant")
 
     with tempfile.TemporaryDirectory() as tmp:
-        world_model, windows = build(Path(tmp), device)
+        world_model, windows = build(Path(tmp), device, args.feedback)
         torch.set_num_threads(args.threads)  # the collector sets its own thread count
-        peak = matmul_peak(device)
+        peak = matmul_peak(device, 4096, 8)
         mujoco = mujoco_steps_per_second(args.mujoco_steps)
         flops = ModelFlops.of(world_model.model).step()
-        print(f"device {device}, torch threads {torch.get_num_threads()}, fp32 matmul peak {peak / 1e9:.1f} GFLOP/s")
+        threads = torch.get_num_threads()
+        print(f"device {device}, torch threads {threads}, {precision}, matmul peak {peak / 1e9:,.1f} GFLOP/s")
         print(f"MuJoCo Ant-v5 single-threaded: {mujoco:,.0f} steps/s; world-model step: {flops / 1e6:.2f} MFLOP/env")
         print()
-        print("| weights | N | env steps/s | model steps/s | model GFLOP/s | of peak | resets/step | x MuJoCo |")
-        print("|---|---|---|---|---|---|---|---|")
+        columns = ["feedback", "weights", "N", "env steps/s", "model steps/s", "model GFLOP/s", "% of peak"]
+        columns += ["resets/step", "x MuJoCo"]
+        print("| " + " | ".join(columns) + " |")
+        print("|---" * len(columns) + "|")
         calm = copy.deepcopy(world_model)
         with torch.no_grad():
             calm.model.head[-1].weight.mul_(0.01)
@@ -160,8 +141,8 @@ def main() -> None:
             env_time, model_time, resets = measure(env, args.steps, args.repeats)
             achieved = flops * n / model_time
             print(
-                f"| {label} | {n} | {n / env_time:,.0f} | {n / model_time:,.0f} | {achieved / 1e9:.1f} | "
-                f"{achieved / peak:.0%} | {resets:.1f} | {n / env_time / mujoco:.1f} |"
+                f"| {args.feedback} | {label} | {n} | {n / env_time:,.0f} | {n / model_time:,.0f} "
+                f"| {achieved / 1e9:,.1f} | {achieved / peak:.0%} | {resets:.1f} | {n / env_time / mujoco:.1f} |"
             )
 
 

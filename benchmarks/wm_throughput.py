@@ -1,20 +1,25 @@
 """World-model training throughput: windows/s and achieved FLOP/s against this machine's fp32 matmul peak.
 
 One training step = ``encode`` of a 32-step history (forecast step 1), ``horizon - 1`` autoregressive steps
-fed back from the ensemble mean, the Gaussian NLL of every step, backward and an Adam step, at B = 1024
-windows. FLOPs are the analytic matmul counts of :mod:`worldmodel.flops` (training = 3 x forward); the peak is the best
-of 10 large ``torch.mm`` timed in the same run. Times are best-of-N steps (robust to other load).
+fed back per the variant's feedback, the Gaussian NLL of every step, backward and an Adam step, on B windows for
+every B of ``--batches`` and every horizon of ``--horizons`` (a cost curve from one run). FLOPs are the analytic
+matmul counts of :mod:`worldmodel.flops` (training = 3 x forward); the peak is the best of 10 large ``torch.mm``
+timed in the same run, TF32 off (so on a GPU the cuDNN GRU is fp32 like the peak). Times are best-of-N steps
+(robust to other load).
 
     python benchmarks/wm_throughput.py --quick          # ~1-2 min on 2 CPU cores
+    python benchmarks/wm_throughput.py --quick --variants ensemble per_head --batches 256 1024 --horizons 1 8 32
     python benchmarks/wm_throughput.py --device cuda --variants ensemble independent mc_dropout
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import torch
+from timing import matmul_peak, strict_fp32, sync
 
 from worldmodel.config import replace
 from worldmodel.flops import training_flops
@@ -27,25 +32,6 @@ VARIANTS = {
     "independent": ModelConfig(backbone="independent"),
     "mc_dropout": ModelConfig(kind="mc_dropout", dropout=0.1),
 }
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def matmul_peak(device: torch.device, size: int, repeats: int) -> float:
-    """Best fp32 FLOP/s of ``size x size`` matrix products."""
-    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
-    a @ b
-    _sync(device)
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ b
-        _sync(device)
-        best = min(best, time.perf_counter() - start)
-    return 2 * size**3 / best
 
 
 def train_step(model, optimizer, states, actions, contacts, terminated, history: int, horizon: int) -> None:
@@ -67,7 +53,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="best of 2 timed steps per row, smaller peak probe")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--batches", type=int, nargs="+", default=[1024], help="windows per step B, one row each")
     parser.add_argument("--history", type=int, default=32)
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 8, 32])
     parser.add_argument("--variants", nargs="+", default=["ensemble"], choices=sorted(VARIANTS))
@@ -79,36 +65,38 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
+    precision = strict_fp32()
     repeats = 2 if args.quick else 5
     peak_size = 2048 if args.quick else 4096
     peak = matmul_peak(device, peak_size, 10)
     torch.manual_seed(0)
-    window = args.history + max(args.horizons)
-    states = torch.randn(args.batch, window, args.state_dim, device=device)
-    actions = torch.randn(args.batch, window, args.action_dim, device=device)
-    contacts = (torch.rand(args.batch, window, args.contact_dim, device=device) > 0.5).float()
-    terminated = torch.zeros(args.batch, window, dtype=torch.bool, device=device)
-    print(f"device {device}, threads {torch.get_num_threads()}, fp32 mm peak {peak / 1e9:.1f} GFLOP/s")
+    window, largest = args.history + max(args.horizons), max(args.batches)
+    states = torch.randn(largest, window, args.state_dim, device=device)
+    actions = torch.randn(largest, window, args.action_dim, device=device)
+    contacts = (torch.rand(largest, window, args.contact_dim, device=device) > 0.5).float()
+    terminated = torch.zeros(largest, window, dtype=torch.bool, device=device)
+    print(f"device {device}, threads {torch.get_num_threads()}, {precision}, mm peak {peak / 1e9:,.1f} GFLOP/s")
     print("| variant | B | history+horizon | windows/s | s/step | GFLOP/step | GFLOP/s | % of mm peak |")
     print("|---|---|---|---|---|---|---|---|")
     for name in args.variants:
         config = replace(VARIANTS[name])
         model = WorldModel(config, args.state_dim, args.action_dim, args.contact_dim, True).to(device)
         optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-        for horizon in args.horizons:
-            step_args = (model, optimizer, states, actions, contacts, terminated, args.history, horizon)
+        for batch, horizon in itertools.product(args.batches, args.horizons):
+            batch_tensors = (t[:batch] for t in (states, actions, contacts, terminated))
+            step_args = (model, optimizer, *batch_tensors, args.history, horizon)
             train_step(*step_args)  # warm-up
-            _sync(device)
+            sync(device)
             seconds = float("inf")
             for _ in range(repeats):  # best of: robust to other load on a shared machine
                 start = time.perf_counter()
                 train_step(*step_args)
-                _sync(device)
+                sync(device)
                 seconds = min(seconds, time.perf_counter() - start)
-            flops = training_flops(model, args.batch, args.history, horizon)
+            flops = training_flops(model, batch, args.history, horizon)
             print(
-                f"| {name} | {args.batch} | {args.history}+{horizon} | {args.batch / seconds:.0f} | {seconds:.2f} | "
-                f"{flops / 1e9:.0f} | {flops / seconds / 1e9:.1f} | {100 * flops / seconds / peak:.0f}% |"
+                f"| {name} | {batch} | {args.history}+{horizon} | {batch / seconds:,.0f} | {seconds:.2f} | "
+                f"{flops / 1e9:,.0f} | {flops / seconds / 1e9:,.1f} | {100 * flops / seconds / peak:.0f}% |"
             )
 
 

@@ -75,7 +75,7 @@ class ModelConfig:
     feedback: Feedback = "mean"
     """State fed back autoregressively: ``mean`` of the member means, the mean of one ``random_head`` per batch
     element, or ``per_head``: every head feeds back its own mean through the shared GRU (E streams after the
-    shared history, the GRU runs on E x B inputs per forecast step, as RWM-U's rollout does), so the members'
+    shared history, the GRU runs on E x B inputs per forecast step, as RWM-U's training loss does), so the members'
     trajectories separate and their disagreement compounds with the horizon. Ignored for
     ``backbone="independent"``, where every member feeds back its own mean anyway."""
 
