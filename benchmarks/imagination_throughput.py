@@ -20,6 +20,7 @@ shipped ANYmal-D configs do); every row names its feedback. Reported, all from t
     python benchmarks/imagination_throughput.py                 # ~1 min on 2 CPU cores
     python benchmarks/imagination_throughput.py --sizes 256 1024 4096 16384 --feedback per_head
     python benchmarks/imagination_throughput.py --device cuda --sizes 4096 16384
+    python benchmarks/imagination_throughput.py --weights calm --compile-step   # eager and torch.compile rows
 """
 
 from __future__ import annotations
@@ -112,6 +113,10 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--feedback", choices=get_args(Feedback), default="mean", help="ModelConfig.feedback")
     parser.add_argument("--mujoco-steps", type=int, default=2000)
+    parser.add_argument("--weights", nargs="+", choices=["random", "calm"], default=["random", "calm"])
+    parser.add_argument(
+        "--compile-step", action="store_true", help="also time imagination.compile_step=true beside each eager row"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -128,22 +133,29 @@ def main() -> None:
         print(f"device {device}, torch threads {threads}, {precision}, matmul peak {peak / 1e9:,.1f} GFLOP/s")
         print(f"MuJoCo Ant-v5 single-threaded: {mujoco:,.0f} steps/s; world-model step: {flops / 1e6:.2f} MFLOP/env")
         print()
-        columns = ["feedback", "weights", "N", "env steps/s", "model steps/s", "model GFLOP/s", "% of peak"]
-        columns += ["resets/step", "x MuJoCo"]
+        columns = ["feedback", "weights", "step", "N", "env steps/s", "model steps/s", "model GFLOP/s", "% of peak"]
+        columns += ["resets/step", "x MuJoCo", "env steps/s vs eager"]
         print("| " + " | ".join(columns) + " |")
         print("|---" * len(columns) + "|")
         calm = copy.deepcopy(world_model)
         with torch.no_grad():
             calm.model.head[-1].weight.mul_(0.01)
             calm.model.head[-1].bias.mul_(0.01)
-        for (label, loaded), n in itertools.product((("random", world_model), ("calm", calm)), args.sizes):
-            env = ImaginationEnv(ImaginationConfig(num_envs=n, device=str(device), seed=0), loaded, task, windows)
-            env_time, model_time, resets = measure(env, args.steps, args.repeats)
-            achieved = flops * n / model_time
-            print(
-                f"| {args.feedback} | {label} | {n} | {n / env_time:,.0f} | {n / model_time:,.0f} "
-                f"| {achieved / 1e9:,.1f} | {achieved / peak:.0%} | {resets:.1f} | {n / env_time / mujoco:.1f} |"
-            )
+        models = {"random": world_model, "calm": calm}
+        modes = [False, True] if args.compile_step else [False]
+        for label, n in itertools.product(args.weights, args.sizes):
+            eager_time = None
+            for compiled in modes:
+                config = ImaginationConfig(num_envs=n, device=str(device), seed=0, compile_step=compiled)
+                env = ImaginationEnv(config, models[label], task, windows)
+                env_time, model_time, resets = measure(env, args.steps, args.repeats)
+                eager_time = eager_time or env_time
+                achieved = flops * n / model_time
+                print(
+                    f"| {args.feedback} | {label} | {'compiled' if compiled else 'eager'} | {n} | {n / env_time:,.0f} "
+                    f"| {n / model_time:,.0f} | {achieved / 1e9:,.1f} | {achieved / peak:.0%} | {resets:.1f} "
+                    f"| {n / env_time / mujoco:.1f} | {eager_time / env_time:.2f} |"
+                )
 
 
 if __name__ == "__main__":
