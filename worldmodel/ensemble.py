@@ -48,6 +48,8 @@ def ensemble_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
 def _batched_affine(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """``baddbmm`` of (E, N, I) by (E, I, O), rows split into k pieces per member where that balances threads."""
     members, rows = x.shape[0], x.shape[1]
+    if torch.compiler.is_compiling():  # torch.get_num_threads() would break the graph; the compiler schedules it
+        return torch.baddbmm(bias, x, weight)
     threads = torch.get_num_threads() if x.device.type == "cpu" else 1
     split = threads // math.gcd(members, threads)
     if split == 1 or rows % split or rows // split < _MIN_SPLIT_ROWS:
