@@ -177,8 +177,8 @@ def _recurrence_backward(
 
 class _GRULayer(torch.autograd.Function):
     """:func:`_recurrence` with a hand-written backward. Recorded by autograd, every step's slice of the input
-    gates zero-filled a whole (E, T, B, 3H) gradient (quadratic in T) and ~10 ops per step were kept: the paper
-    model's independent-backbone training step (B = 1024, 32 + 8 steps, 1 CPU thread) took 39 s, now 12 s."""
+    gates would zero-fill a whole (E, T, B, 3H) gradient (quadratic in T) and keep ~10 ops per step; by hand the
+    paper model's independent-backbone training step takes a third of that time (BENCHMARKS.md)."""
 
     @staticmethod
     def forward(ctx, input_gates: Tensor, initial: Tensor, weight: Tensor, bias: Tensor) -> tuple[Tensor, Tensor]:
