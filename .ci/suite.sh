@@ -5,9 +5,27 @@
 #   .ci/suite.sh NAME PIP_ARGS...   torch==2.13.0, then `pip install PIP_ARGS... -e ".[test,minari,ray]"`, then the suite;
 #                                   torch==2.13.0 is passed again so that no upgrade can move it
 # PYTEST_ARGS (environment, optional) narrows the suite, e.g. to some test files.
+# SAME_AS (environment, optional) names an earlier set: when it passed with exactly the packages this install got
+# (pip freeze, .ci-venv/NAME.freeze), its run stands for this one and the suite is not run twice (the newest
+# releases are often the lock's).
 # Appends "NAME|ok-or-FAILED|seconds|versions" to .ci-venv/results.txt; exits with the set's exit code.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+installed_versions() {
+  python - <<'EOF'
+from importlib.metadata import PackageNotFoundError, version
+
+
+def get(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "missing"
+
+
+print("  ".join(f"{n} {get(n)}" for n in ("rsl-rl-lib", "gymnasium", "mujoco", "tensordict", "torch")))
+EOF
+}
 name=$1
 shift
 venv=.ci-venv/$name
@@ -36,27 +54,25 @@ if [ "$#" -eq 0 ]; then
   fi
 else
   # No ruff here: the lint ran in the README command, and a newer ruff's new rules are no dependency problem.
-  pip install -q torch==2.13.0 && pip install -q "$@" torch==2.13.0 -e ".[test,minari,ray]" && python -m pytest -q ${PYTEST_ARGS:-}
-  code=$?
+  if pip install -q torch==2.13.0 && pip install -q "$@" torch==2.13.0 -e ".[test,minari,ray]"; then
+    if [ -n "${SAME_AS:-}" ] && grep -q "^$SAME_AS|ok|" .ci-venv/results.txt \
+      && cmp -s ".ci-venv/$SAME_AS.freeze" <(pip freeze --exclude-editable); then
+      echo "[$name] installed exactly the packages of the passed set $SAME_AS (pip freeze): its test run stands"
+      code=0
+    else
+      python -m pytest -q ${PYTEST_ARGS:-}
+      code=$?
+    fi
+  else
+    code=1
+  fi
 fi
 if [ "$code" -eq 5 ]; then
   echo "[$name] pytest collected no tests: that is a failure here" >&2
   code=1
 fi
-versions=$(python - <<'EOF'
-from importlib.metadata import PackageNotFoundError, version
-
-
-def get(name: str) -> str:
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return "missing"
-
-
-print("  ".join(f"{n} {get(n)}" for n in ("rsl-rl-lib", "gymnasium", "mujoco", "tensordict", "torch")))
-EOF
-)
+versions=$(installed_versions)
+pip freeze --exclude-editable > ".ci-venv/$name.freeze"
 deactivate
 status=ok
 [ "$code" -eq 0 ] || status=FAILED
