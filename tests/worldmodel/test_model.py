@@ -11,7 +11,7 @@ from worldmodel import ensemble
 from worldmodel.errors import ConfigError
 from worldmodel.flops import ModelFlops, gru_step_flops, training_flops
 from worldmodel.losses import auxiliary_losses, gaussian_nll, mse, state_loss
-from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.model import ModelConfig, WorldModel, gru_step
 from worldmodel.uncertainty import epistemic
 
 D, A, C, B, T = 5, 3, 2, 4, 6
@@ -118,6 +118,15 @@ def test_hidden_is_explicit_and_encode_matches_steps(name: str) -> None:
     torch.testing.assert_close(after_first, after_second)
     torch.testing.assert_close(first.mean, full.mean, rtol=1e-5, atol=1e-5)
     assert not any(t is hidden for t in model.state_dict().values())
+
+
+def test_gru_step_is_one_step_of_the_gru() -> None:
+    torch.manual_seed(0)
+    gru = torch.nn.GRU(7, 16, num_layers=2, batch_first=True)
+    x, hidden = torch.randn(5, 7), torch.randn(2, 5, 16)
+    _, expected = gru(x.unsqueeze(1), hidden)
+    # the same gate equations; nn.GRU's fused kernel rounds its sums differently (float32, a few ulps)
+    torch.testing.assert_close(gru_step(gru, x, hidden), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_step_rejects_bad_shapes() -> None:
