@@ -2,9 +2,12 @@
 
 Trains a few rsl-rl PPO iterations in a trained world model at each N and reads the per-iteration times that
 rsl-rl measures (``policy/collection_time_s``, ``policy/update_time_s`` in the run's ``metrics.jsonl``); the
-first iteration is dropped (warm-up). Prints Markdown rows.
+first iteration is dropped (warm-up). Prints Markdown rows: imagined env-steps/s of the rollout collection and of
+the whole iteration (collection + update), the rate a policy's imagined budget is bought at.
 
     python benchmarks/ppo_iteration.py --world-model runs/wm/ant_adaptive_quick --sizes 1024 4096
+    python benchmarks/ppo_iteration.py --config configs/anymal/mopo_medium.yaml \
+        --world-model runs/wm/anymal_adaptive_medium --sizes 256 1024 4096 --threads 1
 """
 
 from __future__ import annotations
@@ -24,19 +27,23 @@ from worldmodel.metrics import read_jsonl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world-model", required=True, help="a mopo train-wm run folder")
+    parser.add_argument("--config", default="configs/ant/mopo.yaml", help="the MOPO-PPO config to time")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096], help="numbers of imagined envs N")
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--steps", type=int, default=24, help="num_steps_per_env")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
-    print("| N | steps/env | collection [s] | update [s] | iteration [s] | imagined env-steps/s in collection |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| N | steps/env | collection [s] | update [s] | iteration [s] | imagined env-steps/s in collection "
+        "| imagined env-steps/s, whole iteration |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for size in args.sizes:
         with tempfile.TemporaryDirectory() as folder:
             config = load_config(
                 MopoConfig,
-                "configs/ant/mopo.yaml",
+                args.config,
                 [
                     f"world_model={args.world_model}",
                     f"run_dir={Path(folder) / 'run'}",
@@ -56,7 +63,7 @@ def main() -> None:
         update = np.mean([r["policy/update_time_s"] for r in rows[1:]])
         print(
             f"| {size} | {args.steps} | {collection:.2f} | {update:.2f} | {collection + update:.2f} | "
-            f"{size * args.steps / collection:,.0f} |"
+            f"{size * args.steps / collection:,.0f} | {size * args.steps / (collection + update):,.0f} |"
         )
 
 

@@ -244,7 +244,7 @@ class WorldModelBackend:
         _, _, _, extras = self.env.step(actions.to(self.device))
         return BackendStep(
             next_state=extras["next_state"],
-            terminated=extras["terminated"],
+            terminated=extras["terminated"] | extras["rejected"],  # a rejected step ends the rollout either way
             uncertainty=extras["uncertainty"],
             contacts=extras.get("contacts"),
             extras={"raw_reward": extras["raw_reward"], "end_cause": extras["end_cause"]},

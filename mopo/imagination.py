@@ -19,12 +19,15 @@ and 6 are :mod:`mopo.imagination_step`):
 1. predict: actions (non-finite -> 0, clipped to the task's action box) go z-scored into the model with its
    rollout state; the members' Gaussians (E, N, D) come back.
 2. select: the state the policy observes, per ``config.prediction`` (``random_head``, ``mean``, ``sample``).
-3. guard: a non-finite or out-of-range prediction keeps the state finite and in the data's range, terminates, and
-   costs u at the penalty's bound, so PPO never sees NaN, Inf or an unbounded reward.
+3. guard: a non-finite or out-of-range prediction keeps the state finite and in the data's range, ends the
+   episode (as a time-out that PPO bootstraps, by default) and costs u at the penalty's bound and the data's worst
+   per-step reward, so PPO never sees NaN, Inf or an unbounded reward and never gains by leaving the data.
 4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step, the penalty
-   bounded by ``lambda * max_penalty_ratio`` (``mopo/penalty.py``); contacts are ``sigmoid(mean over members of the
-   contact logits) > 0.5``; then the context advances.
-5. terminate: per ``config.termination`` (``task``, ``learned``, ``either``).
+   bounded by ``lambda * max_penalty_ratio`` (``mopo/penalty.py``), the task's reward of a rejected step replaced by
+   the data's worst (``rejected_end=time_out``); contacts are ``sigmoid(mean over members of the contact logits) >
+   0.5``; then the context advances.
+5. terminate: per ``config.termination`` (``task``, ``learned``, ``either``), and a rejected step per
+   ``config.rejected_end``.
 6. truncate: a time-out (``extras["time_outs"]``, PPO bootstraps it) at ``config.episode_length`` steps, or at the
    first step with ``u > kappa * u_ref`` (``config.truncate_kappa``).
 7. reset: done envs restart at once. Every ended episode is counted under exactly one cause, in this order of
@@ -56,6 +59,8 @@ from mopo.imagination_step import (
     GuardedStep,
     StateGuard,
     contacts_from_head,
+    rejected_reward,
+    rejected_step_floor,
     select_state,
     terminations,
     truncations,
@@ -129,6 +134,7 @@ class ImaginationEnv(VecEnv):
         margin = config.range_margin
         self.state_guard = StateGuard(self.normalizer, state_bounds, margin, rejected_uncertainty, self.device)
         self.state_low, self.state_high = self.state_guard.state_low, self.state_guard.state_high
+        self.reward_floor = rejected_step_floor(config.rejected_end, windows)
 
         self.starts = StartSampler(windows, config.history, config.seed)
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
@@ -172,7 +178,9 @@ class ImaginationEnv(VecEnv):
             dones (N,) int64 (terminated or timed out); extras:
 
             - ``time_outs`` (N,) bool: timed out (episode length or uncertainty) and not terminated (PPO bootstraps);
-            - ``terminated`` (N,) bool; ``end_cause`` (N,) int64: index into :data:`END_CAUSES`, -1 = not ended;
+            - ``terminated`` (N,) bool; ``rejected`` (N,) bool: the guard rejected the prediction (the episode ended,
+              as a time-out or a termination per ``rejected_end``); ``end_cause`` (N,) int64: index into
+              :data:`END_CAUSES`, -1 = not ended;
             - ``raw_reward``, ``penalty`` (N,): task reward, penalty(u);
             - ``uncertainty_per_env`` (N,): u of this step (units: ``describe()["penalty"]["units"]``);
               ``uncertainty`` is the same tensor (the name ``mopo/gym_adapter.py`` and ``mopo/dynamics.py`` read);
@@ -194,8 +202,10 @@ class ImaginationEnv(VecEnv):
         guarded = self._guard(state, prediction)
         contacts = contacts_from_head(prediction)
         raw_reward, penalty = self._reward(state, action, guarded, contacts)
-        terminated, causes = terminations(prediction, guarded, self.task, self.config.termination)
-        time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated, causes)
+        rules = (self.config.termination, self.config.rejected_end)
+        terminated, rejected_time_outs, causes = terminations(prediction, guarded, self.task, *rules)
+        time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated | rejected_time_outs, causes)
+        time_outs = time_outs | rejected_time_outs
         self.state = guarded.next_state
         self.rollout.commit(hidden, guarded.fed)
         step_counts = self.episodes.add_step(raw_reward, penalty, causes)
@@ -241,14 +251,16 @@ class ImaginationEnv(VecEnv):
         """Task reward (N,) with the context before the step (then advanced) and the penalty (N,)."""
         raw_reward, _ = self.task.reward(state, action, guarded.next_state, context=self.context, contacts=contacts)
         raw_reward = torch.nan_to_num(raw_reward, nan=0.0, posinf=0.0, neginf=0.0)
+        raw_reward = rejected_reward(raw_reward, guarded, self.reward_floor)
         self.task.advance_context(self.context, action, contacts, self._context_generator)
         return raw_reward, self.penalty(guarded.uncertainty_per_env)
 
-    def _truncate(self, uncertainty: Tensor, terminated: Tensor, causes: Tensor) -> tuple[Tensor, Tensor]:
-        """Counts the step and returns the time-outs (N,) bool and the causes with their rows filled (step 6)."""
+    def _truncate(self, uncertainty: Tensor, ended: Tensor, causes: Tensor) -> tuple[Tensor, Tensor]:
+        """Counts the step and returns the time-outs (N,) bool of the envs not ``ended`` by the guard or a
+        termination, and the causes with their rows filled (step 6)."""
         self.episode_length_buf = self.episode_length_buf + 1
         threshold, length = self.penalty.truncation_threshold, self.config.episode_length
-        return truncations(uncertainty, terminated, causes, self.episode_length_buf, length, threshold)
+        return truncations(uncertainty, ended, causes, self.episode_length_buf, length, threshold)
 
     def _extras(
         self,
@@ -266,6 +278,7 @@ class ImaginationEnv(VecEnv):
         extras = {
             "time_outs": time_outs,
             "terminated": terminated,
+            "rejected": ~(guarded.finite & guarded.in_range),
             "end_cause": torch.where(causes.any(dim=0), causes.float().argmax(dim=0), -1),
             "raw_reward": raw_reward,
             "penalty": penalty,
@@ -383,6 +396,7 @@ class ImaginationEnv(VecEnv):
             "uncertainty": self.config.uncertainty,
             "uncertainty_units": UNITS[self.config.uncertainty],
             "penalty": self.penalty.describe(),
+            "rejected_step": {"end": self.config.rejected_end, "reward": self.reward_floor},
             "rollout_state": self.rollout.kind,
             "end_causes": list(END_CAUSES),
             "task": self.task.name,

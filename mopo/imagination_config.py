@@ -21,6 +21,7 @@ PredictionKind = Literal["random_head", "mean", "sample"]
 TerminationKind = Literal["task", "learned", "either"]
 StartSplit = Literal["train", "val"]
 PenaltyMode = Literal["normalized", "reward_scaled", "raw"]
+RejectedEnd = Literal["time_out", "termination"]
 
 
 @dataclass
@@ -68,6 +69,13 @@ class ImaginationConfig:
     range_margin: float = bounded(0.5, low=0, finite=False)
     """m: a state dim leaves the data's range outside ``[min - m w, max + m w]``, ``w = max(max - min, std)`` of the
     training states (>= 0; ``inf`` disables the check)."""
+    rejected_end: RejectedEnd = "time_out"
+    """How a step the range guard rejects (non-finite or out of the data's range) ends its episode. ``time_out``
+    (default): as a time-out, which PPO bootstraps with the value of the state the policy acted in, and the step
+    earns the worst per-step reward the data shows (u at the penalty's bound as always), so leaving the data is
+    never cheaper than staying, at every lambda (``mopo/imagination_step.py`` says why). ``termination``: a terminal
+    step with the task's reward of the clamped state, the rule before that choice; at lambda = 0 it makes leaving
+    the data a free end of every episode whose rewards are still negative, which PPO learns to take (RESULTS.md)."""
     start_split: StartSplit = "train"
     """Split whose segments give the start histories (used by :func:`mopo.imagination_factory.make_imagination_env`)."""
     seed: int = bounded(0, low=0)

@@ -8,14 +8,24 @@ over all N envs and all E members:
    mean over streams, ``sample`` a sample of the drawn member's Gaussian, which then *is* that member's stream
    state (its trajectory goes on from the sample; the other streams from their means). With one stream the
    observed state is what the model is fed next (``random_head``: the drawn member's mean; ``mean``; ``sample``).
-3. guard (:class:`StateGuard`): a non-finite observed state or u keeps the current state and terminates
-   (``nonfinite``); a finite state outside the data's range (per dim ``[min - m w, max + m w]``,
-   ``w = max(max - min, std)``, ``m = range_margin``) terminates (``out_of_range``). Either way the rejected
-   prediction's u is not used: u is set to the penalty's bound ``max_penalty_ratio * u_ref`` (leaving the data costs
-   as much as the most uncertain accepted step; 0 where there is no u_ref). Observed and stream states are clamped
-   into that range, so PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
+3. guard (:class:`StateGuard`): a non-finite observed state or u keeps the current state (``nonfinite``); a
+   finite state outside the data's range (per dim ``[min - m w, max + m w]``, ``w = max(max - min, std)``,
+   ``m = range_margin``) is ``out_of_range``. Either way the prediction is rejected: its u is not used but set to
+   the penalty's bound ``max_penalty_ratio * u_ref`` (leaving the data costs as much as the most uncertain accepted
+   step; 0 where there is no u_ref), and the episode ends. Observed and stream states are clamped into that range,
+   so PPO never sees NaN, Inf or an unbounded reward; in-range states are unchanged.
+   How it ends (``rejected_end``): ``time_out`` (default) ends it as a time-out, which PPO bootstraps with the
+   value of the state the policy acted in, and the step earns the data's worst per-step reward instead of the
+   task's reward of a state the model is not trusted on (:func:`rejected_reward`). So a policy that leaves the data
+   keeps the value it had and pays the worst step the data shows on top, and leaving is never cheaper than
+   staying, at any lambda including 0. With ``termination`` (the earlier rule) the rejected step is terminal:
+   its future is cut to 0, which at lambda = 0 is a free exit from every episode whose rewards are still negative
+   (an untrained ANYmal policy's are), and PPO learned to take it within tens of iterations (RESULTS.md). A
+   terminal HALT state with the data's worst return for the rest of the episode (MOReL) also closes the exit, but
+   as a lump of up to ``episode_length`` worst steps: on ANYmal a hundred times a whole walking return, which
+   swamps the value targets; the time-out keeps the value function's scale.
 5. terminate (:func:`terminations`): ``task`` = ``task.terminated(s')``, ``learned`` = the termination head (mean
-   logit > 0), ``either``.
+   logit > 0), ``either``; a rejected step per ``rejected_end`` (step 3).
 6. truncate (:func:`truncations`): a time-out (PPO bootstraps it) at ``episode_length`` steps, or at the first step
    with ``u > kappa * u_ref``.
 
@@ -31,7 +41,10 @@ import torch
 from torch import Tensor
 
 from envs.task import Task
-from mopo.imagination_config import PredictionKind, TerminationKind
+from mopo.imagination_config import PredictionKind, RejectedEnd, TerminationKind
+from mopo.starts import data_reward_floor
+from worldmodel.data import WindowData
+from worldmodel.errors import ConfigError
 from worldmodel.model import Prediction
 from worldmodel.normalizer import Normalizer
 
@@ -135,10 +148,38 @@ class StateGuard:
         return GuardedStep(next_state, fed, uncertainty, finite, in_range)
 
 
+def rejected_step_floor(rejected_end: RejectedEnd, windows: WindowData) -> float | None:
+    """The reward of a rejected step (``rejected_end=time_out``): the data's worst per-step reward over ``windows``'
+    segments; None with ``termination``.
+
+    Raises:
+        ConfigError: If ``rejected_end=time_out`` and the dataset stores no rewards.
+    """
+    if rejected_end != "time_out":
+        return None
+    floor = data_reward_floor(windows.dataset, windows.segment_ids)
+    if floor is None:
+        raise ConfigError(
+            f"{windows.dataset.path}: imagination.rejected_end=time_out charges a rejected step the data's worst "
+            "per-step reward, but the dataset stores no rewards; re-collect (or import) it with rewards, or set "
+            "imagination.rejected_end=termination"
+        )
+    return floor
+
+
+def rejected_reward(raw_reward: Tensor, guarded: GuardedStep, floor: float | None) -> Tensor:
+    """The reward (N,) of the step with each rejected prediction's replaced by ``floor``, the data's worst per-step
+    reward (``rejected_end=time_out``; None keeps the task's reward of the clamped state)."""
+    if floor is None:
+        return raw_reward
+    return torch.where(guarded.finite & guarded.in_range, raw_reward, torch.full_like(raw_reward, floor))
+
+
 def terminations(
-    prediction: Prediction, guarded: GuardedStep, task: Task, termination: TerminationKind
-) -> tuple[Tensor, Tensor]:
-    """terminated (N,) bool and the exclusive end causes (len(END_CAUSES), N) bool (time-outs still False)."""
+    prediction: Prediction, guarded: GuardedStep, task: Task, termination: TerminationKind, rejected_end: RejectedEnd
+) -> tuple[Tensor, Tensor, Tensor]:
+    """terminated (N,) bool, the rejected steps that end as time-outs (N,) bool (``rejected_end=time_out``; else
+    none), and the exclusive end causes (len(END_CAUSES), N) bool (the time-out rows still False)."""
     no = torch.zeros_like(guarded.finite)
     task_done = task.terminated(guarded.next_state) if termination != "learned" else no
     learned_done = prediction.termination_logit.mean(dim=0) > 0.0 if termination != "task" else no
@@ -146,22 +187,25 @@ def terminations(
     out_of_range = guarded.finite & ~guarded.in_range
     valid = guarded.finite & guarded.in_range
     task_end, learned_end = task_done & valid, learned_done & valid & ~task_done
-    terminated = nonfinite | out_of_range | task_end | learned_end
-    return terminated, torch.stack([nonfinite, out_of_range, task_end, learned_end, no, no])
+    rejected = nonfinite | out_of_range
+    rejected_time_outs = rejected if rejected_end == "time_out" else no
+    terminated = (rejected & ~rejected_time_outs) | task_end | learned_end
+    return terminated, rejected_time_outs, torch.stack([nonfinite, out_of_range, task_end, learned_end, no, no])
 
 
 def truncations(
     uncertainty: Tensor,
-    terminated: Tensor,
+    ended: Tensor,
     causes: Tensor,
     steps: Tensor,
     episode_length: int,
     threshold: float | None,
 ) -> tuple[Tensor, Tensor]:
-    """Time-outs (N,) bool: u above ``threshold`` (``kappa * u_ref``; None never), else ``steps`` (N,) since the
-    reset at ``episode_length``; fills their rows of ``causes``."""
-    over = uncertainty > threshold if threshold is not None else torch.zeros_like(terminated)
-    uncertain = over & ~terminated
-    at_length = (steps >= episode_length) & ~terminated & ~over
+    """Time-outs (N,) bool of the envs not ``ended`` yet (by the guard or a termination): u above ``threshold``
+    (``kappa * u_ref``; None never), else ``steps`` (N,) since the reset at ``episode_length``; fills their rows of
+    ``causes``."""
+    over = uncertainty > threshold if threshold is not None else torch.zeros_like(ended)
+    uncertain = over & ~ended
+    at_length = (steps >= episode_length) & ~ended & ~over
     causes = torch.cat([causes[:4], uncertain.unsqueeze(0), at_length.unsqueeze(0)])
     return uncertain | at_length, causes

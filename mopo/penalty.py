@@ -38,11 +38,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from mopo.imagination_config import MAX_PENALTY_RATIO, ImaginationConfig, PenaltyMode
+from mopo.starts import segment_step_rewards
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.data import WindowData
 from worldmodel.errors import ConfigError
@@ -194,14 +194,12 @@ def reward_scale(windows: WindowData | None) -> float:
     if windows is None:
         raise ConfigError(f"imagination.penalty=reward_scaled: needs the training data to measure r_scale; {hint}")
     dataset = windows.dataset
-    if dataset.rewards is None:
+    rewards = segment_step_rewards(dataset, windows.segment_ids)
+    if rewards is None:
         raise ConfigError(f"{dataset.path}: imagination.penalty=reward_scaled needs stored rewards; {hint}")
-    starts = dataset.segment_starts[windows.segment_ids]
-    steps = dataset.segment_lengths[windows.segment_ids] - 1
-    rows = np.repeat(starts, steps) + (np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps))
-    if len(rows) < 2:
+    if len(rewards) < 2:
         raise ConfigError(f"{dataset.path}: imagination.penalty=reward_scaled needs at least 2 steps; {hint}")
-    value = float(np.asarray(dataset.rewards[rows], dtype=np.float64).std())
+    value = float(rewards.std())
     if not (math.isfinite(value) and value > 0):
         raise ConfigError(f"{dataset.path}: the per-step rewards have no spread (std {value}); {hint}")
     return value

@@ -12,7 +12,9 @@ Inputs are the sweep's cell records (one per (λ, seed), see :func:`mopo.sweep.r
 - ``gap_over_lambda.png``: imagined − simulated return over λ;
 - ``uncertainty_over_lambda.png``: mean epistemic uncertainty u along the imagined rollouts over λ;
 - ``curves_over_iterations.png``: imagined and simulated return (same starts, same horizon) over PPO
-  iterations, one colour per (λ, κ), mean over seeds with a ± std band — the two curves of the paper's figure.
+  iterations, one colour per (λ, κ), mean over seeds with a ± std band — the two curves of the paper's figure;
+- ``episodes_over_iterations.png``: the imagined training episodes' length and the range guard's share of their
+  ends over imagined env-steps (:mod:`mopo.episode_figures`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from mopo.episode_figures import sweep_episode_figure
 from mopo.sweep_summary import (
     cell_row,
     iteration_curves,
@@ -168,8 +171,9 @@ def write_sweep_report(folder: str | Path, cells: list[dict[str, Any]]) -> dict[
             folder / "uncertainty_over_lambda.png",
         ),
         "curves": plot_curves(cells, folder / "curves_over_iterations.png"),
+        "episodes": sweep_episode_figure(cells, folder / "episodes_over_iterations.png"),
     }
-    return {name: str(path) for name, path in written.items()}
+    return {name: str(path) for name, path in written.items() if path is not None}
 
 
 def comparison_section(comparison: dict[str, Any], plots: list[str]) -> list[str]:

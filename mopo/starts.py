@@ -2,7 +2,8 @@
 
 A start is a real span of ``history`` rows inside one segment of the start split whose last row is not terminal
 (:func:`start_rows`); the range guard of the imagination uses the training states' per-dim bounds
-(:func:`data_state_bounds`); :class:`StartSampler` draws the spans.
+(:func:`data_state_bounds`) and the worst per-step reward the data shows (:func:`data_reward_floor`, the reward of
+a rejected step); :class:`StartSampler` draws the spans.
 """
 
 from __future__ import annotations
@@ -31,6 +32,27 @@ def data_state_bounds(
             low = np.minimum(low, rows.min(axis=0))
             high = np.maximum(high, rows.max(axis=0))
     return low, high
+
+
+def segment_step_rewards(dataset: TrajectoryDataset, segment_ids: np.ndarray) -> np.ndarray | None:
+    """The simulator's per-step rewards of ``segment_ids`` (float64), each segment's last row left out (it has no
+    step); None when the dataset stores no rewards (format 1)."""
+    if dataset.rewards is None:
+        return None
+    ids = np.asarray(segment_ids, dtype=np.int64)
+    starts = dataset.segment_starts[ids]
+    steps = dataset.segment_lengths[ids].astype(np.int64) - 1
+    rows = np.repeat(starts, steps) + (np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps))
+    return np.asarray(dataset.rewards[rows], dtype=np.float64)
+
+
+def data_reward_floor(dataset: TrajectoryDataset, segment_ids: np.ndarray) -> float | None:
+    """The lowest per-step reward the simulator recorded over ``segment_ids``: what a rejected imagined step earns
+    (``mopo/imagination_step.py``); None when the dataset stores no rewards or no steps."""
+    rewards = segment_step_rewards(dataset, segment_ids)
+    if rewards is None or rewards.size == 0 or not np.isfinite(rewards).any():
+        return None
+    return float(np.nanmin(np.where(np.isfinite(rewards), rewards, np.nan)))
 
 
 def start_rows(dataset: TrajectoryDataset, segment_ids: np.ndarray, history: int) -> np.ndarray:

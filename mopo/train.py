@@ -118,7 +118,19 @@ def describe_run(config: MopoConfig, env: ImaginationEnv, world_model_path: Path
         "world_model": str(world_model_path),
         "config": to_dict(config),
         "imagination_env": env.describe(),
+        "budget": experience_budget(config, env),
         "provenance": provenance(to_dict(config), seed=config.seed),
+    }
+
+
+def experience_budget(config: MopoConfig, env: ImaginationEnv) -> dict[str, int]:
+    """The imagined env-steps the run trains on beside the real env-steps the behaviour policy had: every
+    transition of the dataset was one step of the collection's PPO (each segment's last row is a state only)."""
+    dataset = env.windows.dataset
+    return {
+        "imagined_env_steps": config.iterations * config.imagination.num_envs * config.num_steps_per_env,
+        "imagined_env_steps_per_iteration": config.imagination.num_envs * config.num_steps_per_env,
+        "behaviour_env_steps": int(dataset.segment_lengths.sum()) - len(dataset.segment_lengths),
     }
 
 

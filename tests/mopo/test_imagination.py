@@ -77,8 +77,10 @@ def test_reward_is_the_task_reward_and_penalty_is_lambda_u_over_u_ref(make_env, 
         _, r2, d2, e2 = penalized.step(actions)
         _, r_raw, _, _ = raw.step(actions)
         total, terms = task.reward(state, e0["action"], e0["next_state"])
-        torch.testing.assert_close(r0, total)
         torch.testing.assert_close(sum(terms.values()), total)
+        # a step the guard rejected earns the data's worst per-step reward instead of the clamped state's
+        total = torch.where(e0["rejected"], torch.full_like(total, plain.reward_floor), total)
+        torch.testing.assert_close(r0, total)
         assert torch.equal(e0["uncertainty"], e2["uncertainty"]) and (e0["uncertainty"] > 0).all()
         torch.testing.assert_close(r0 - r2, 2.0 * e0["uncertainty"] / u_ref)
         torch.testing.assert_close(r0 - r_raw, 2.0 * e0["uncertainty"])
@@ -168,16 +170,77 @@ def test_reset_with_given_histories_and_time_out_at_episode_length(make_env, ide
     assert env.episode_summary()["episodes"] == 8 and env.episode_summary()["episode_length_mean"] == 3.0
 
 
-def test_out_of_range_states_terminate_and_are_counted(make_env, identity_world_model, task) -> None:
-    env = make_env(model=identity_world_model, range_margin=0.5)
+def leaving_env(make_env, identity_world_model, task, **changes: object) -> ImaginationEnv:
+    """Eight envs of the identity model (which stays where it is) at lambda = 0; env 2 starts far outside the data."""
+    env = make_env(model=identity_world_model, range_margin=0.5, penalty_lambda=0.0, **changes)
     histories = env.sample_histories(1)
     histories.states[0, -1, task.layout.joint_pos.start] += 1e4  # far outside the data, finite
     env.reset(torch.tensor([2]), histories)
+    return env
+
+
+def test_out_of_range_states_end_as_time_outs_that_earn_the_datas_worst_step(
+    make_env, identity_world_model, task, train_windows
+) -> None:
+    env = leaving_env(make_env, identity_world_model, task)
     _, rewards, dones, extras = env.step(torch.zeros(8, 8))
     assert dones.tolist() == [0, 0, 1, 0, 0, 0, 0, 0]
+    assert extras["time_outs"].tolist() == dones.bool().tolist() and not extras["terminated"].any()
+    assert extras["rejected"].tolist() == dones.bool().tolist()
     assert extras["log"]["/imagination/out_of_range_terminations"].item() == 1.0
     assert env.termination_counts()["out_of_range_terminations"] == 1
     assert (extras["next_state"] <= env.state_high).all() and torch.isfinite(rewards).all()
+    recorded = train_windows.dataset.rewards[
+        np.concatenate(
+            [
+                np.arange(start, start + length - 1)
+                for start, length in zip(
+                    train_windows.dataset.segment_starts[train_windows.segment_ids],
+                    train_windows.dataset.segment_lengths[train_windows.segment_ids],
+                    strict=True,
+                )
+            ]
+        )
+    ]
+    assert env.reward_floor == pytest.approx(float(np.min(recorded)))  # the worst step the training data shows
+    assert rewards[2].item() == pytest.approx(env.reward_floor) and (rewards[2] <= rewards).all()
+    assert env.describe()["rejected_step"] == {"end": "time_out", "reward": env.reward_floor}
+
+    old = leaving_env(make_env, identity_world_model, task, rejected_end="termination")
+    _, _, dones, extras = old.step(torch.zeros(8, 8))
+    assert extras["terminated"].tolist() == dones.bool().tolist() == [0, 0, 1, 0, 0, 0, 0, 0]
+    assert old.describe()["rejected_step"] == {"end": "termination", "reward": None}
+
+
+@pytest.mark.parametrize("rejected_end", ["time_out", "termination"])
+def test_ppo_gains_nothing_by_leaving_the_data(make_env, identity_world_model, task, tmp_path, rejected_end) -> None:
+    """rsl-rl's own PPO, one step: env 2 leaves the data, the others stay (the identity model), lambda = 0, and
+    the critic says every state is worth c < 0 (a policy that does not walk yet earns negative rewards). The
+    one-step target of staying is r + gamma c; of leaving, the stored (bootstrapped) reward. With the time-out
+    leaving is worse than every staying env; with the termination it is better: the free exit PPO learned."""
+    env = leaving_env(make_env, identity_world_model, task, rejected_end=rejected_end)
+    config = runner_config(CollectConfig(num_envs=8, iterations=1, num_steps_per_env=4, tensorboard=False))
+    config["actor"]["hidden_dims"] = config["critic"]["hidden_dims"] = [16]
+    runner = OnPolicyRunner(env, config, log_dir=str(tmp_path), device="cpu")
+    ppo, value = runner.alg, -5.0
+    last = [m for m in ppo.critic.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(value)
+    obs = env.get_observations()
+    ppo.act(obs)
+    obs, rewards, dones, extras = env.step(torch.zeros(8, 8))
+    ppo.process_env_step(obs, rewards, dones, extras)
+    stored = ppo.storage.rewards[0].squeeze(-1)
+    stay = rewards + ppo.gamma * value  # not done: the next state's value follows
+    staying = torch.arange(8) != 2
+    assert torch.equal(stored[staying], rewards[staying])
+    if rejected_end == "time_out":
+        assert stored[2].item() == pytest.approx(env.reward_floor + ppo.gamma * value)
+        assert (stored[2] < stay[staying]).all()
+    else:
+        assert stored[2].item() == pytest.approx(rewards[2].item())  # terminal: the future is cut to 0
+        assert (stored[2] > stay[staying]).all()
 
 
 def test_nonfinite_predictions_never_reach_ppo(make_env) -> None:

@@ -68,8 +68,9 @@ def test_terminations_take_precedence_and_counts_add_up(make_env, identity_world
     histories.states[0, -1, task.layout.joint_pos.start] += 1e4
     env.reset(torch.tensor([2]), histories)
     _, _, dones, extras = env.step(torch.zeros(8, 8))
-    assert dones.all() and extras["terminated"].tolist() == [i == 2 for i in range(8)]
-    assert extras["time_outs"].tolist() == [i != 2 for i in range(8)]
+    # the rejected step ends as a time-out too (rejected_end=time_out), but counts once, as the guard's
+    assert dones.all() and extras["time_outs"].all() and not extras["terminated"].any()
+    assert extras["rejected"].tolist() == [i == 2 for i in range(8)]
     counts = env.termination_counts()
     assert counts["out_of_range_terminations"] == 1 and counts["horizon_time_outs"] == 7
     assert sum(counts.values()) == 8
