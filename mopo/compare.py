@@ -10,8 +10,9 @@ run_dir=<dir> log.tensorboard=false``. The command is resumable cell by cell: a 
 a checkpoint at its last iteration, is read back from its files without a :class:`~worldmodel.trainer.Trainer` (so a
 config edited since is no obstacle; the changed keys are recorded); an unfinished cell resumes from its checkpoint.
 
-Outputs in ``<out>/``: ``compare.md`` (the table and a verdict computed from it), ``compare.csv`` (one row per
-cell), ``compare.json`` (every cell's record) and the figures of :func:`mopo.compare_figures.write_figures`.
+Outputs in ``<out>/``: ``compare.md`` (the table per variant, every variant against the reference paired by seed,
+and a verdict computed from them, :mod:`mopo.compare_summary`), ``compare.csv`` (one row per cell), ``compare.json``
+(every cell's record) and the figures of :func:`mopo.compare_figures.write_figures`.
 """
 
 from __future__ import annotations

@@ -141,13 +141,13 @@ def judge(interval: Interval, better: Literal["lower", "higher"]) -> Verdict:
 
 
 def describe(interval: Interval, fmt: str = "{:.3g}", scale: float = 1.0, unit: str = "") -> str:
-    """``"-60% [-66%, -54%]"`` (with ``fmt="{:+.0f}", scale=100, unit="%"``); ``"-60% (one seed: no interval)"``;
-    ``"n/a"`` without a seed. The caller states the number of seeds once per sentence."""
+    """``"-60% [-66%, -54%]"`` (with ``fmt="{:+.0f}", scale=100, unit="%"``); the bare value with one seed (no
+    interval); ``"n/a"`` without a seed. The caller states the number of seeds (once per sentence or table row)."""
     if interval["seeds"] == 0:
         return "n/a"
     value = f"{fmt.format(interval['mean'] * scale)}{unit}"
     if interval["seeds"] == 1:
-        return f"{value} (one seed: no interval)"
+        return value
     return f"{value} [{fmt.format(interval['low'] * scale)}{unit}, {fmt.format(interval['high'] * scale)}{unit}]"
 
 

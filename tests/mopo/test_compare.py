@@ -38,6 +38,9 @@ def test_reaching_is_the_first_validated_row_at_or_below_the_target() -> None:
     assert first_reaching(rows, 0.1) is None and all(math.isnan(value) for value in never.values())
 
 
+nan = float("nan")
+
+
 def _cell(variant: str, seed: int, mode: str, rmse: float, steps: float, reach_steps: float, main: float) -> dict:
     return {
         "variant": variant,
@@ -62,40 +65,76 @@ def _cell(variant: str, seed: int, mode: str, rmse: float, steps: float, reach_s
 
 
 def test_table_and_verdict_on_hand_made_cells() -> None:
-    nan = float("nan")
     cells = [
-        _cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32),
-        _cell("fixed32", 1, "fixed", 0.32, 1000, 800, 32),
+        *(_cell("fixed32", seed, "fixed", rmse, 1000, 900, 32) for seed, rmse in ((0, 0.30), (1, 0.32), (2, 0.31))),
         _cell("adaptive", 0, "adaptive", 0.29, 400, 300, 10),
-        _cell("adaptive", 1, "adaptive", 0.35, 500, nan, 12),
+        _cell("adaptive", 1, "adaptive", 0.35, 500, 360, 12),
+        _cell("adaptive", 2, "adaptive", 0.31, 450, 330, 11),
     ]
     summary = summarize(cells)
     reference, adaptive = summary
-    assert reference["rmse_short"] == pytest.approx((0.31, 0.01))
-    assert adaptive["rmse_short"] == pytest.approx((0.32, 0.03))
-    assert adaptive["delta_steps_pct"] == pytest.approx(-55.0)  # 450 / 1000 - 1
-    assert adaptive["reached"] == 1 and adaptive["reach_steps"] == pytest.approx((300.0, 0.0))
+    assert reference["rmse_short"] == pytest.approx((0.31, math.sqrt(2 / 3) * 0.01))
+    assert adaptive["reached"] == 3 and adaptive["reach_steps"] == pytest.approx((330.0, math.sqrt(600)))
+    steps = adaptive["paired"]["rollout_steps"]  # per seed 400/1000, 500/1000, 450/1000 - 1: -55% ± 4.303 * 5%
+    assert steps["seeds"] == 3 and steps["mean"] == pytest.approx(-0.55)
+    assert steps["high"] - steps["mean"] == pytest.approx(4.3027 * 0.05 / math.sqrt(3), abs=1e-4)
     table = markdown_table(summary)
+    assert "| fixed32 | 3 | 0.310 ± 0.008 | 0.410 ± 0.008 | 1,000 | 32.0 | 900 ± 0 (3/3) | 9e+03 ± 0 |" in table
+    # Per seed: steps -60 / -50 / -55%; saved 1 - 10/32, 12/32, 11/32 (std 3.1%); to reach 300, 360, 330 of 900.
     assert (
-        "| fixed32 | 2 | 0.310 ± 0.010 | 0.410 ± 0.010 | 1,000 | — | 32.0 | 900 ± 100 (2/2) | 9e+03 ± 1e+03 |" in table
+        "| adaptive | 3 | +2.0% [-14.4%, +18.4%] | +1.5% [-10.9%, +14.0%] | -55% [-67%, -43%] | 66% [58%, 73%] |"
+        in table
     )
-    assert "| adaptive | 2 | 0.320 ± 0.030 | 0.420 ± 0.030 | 450 | -55% | 11.0 | 300 ± 0 (1/2) |" in table
+    assert "| -63% [-72%, -55%] (3/3) |" in table
     text = verdict(summary)
-    assert "truncation engaged (mean executed rollout length 11.0 of h_max 32" in text
-    assert "in 1/2 seeds, with 67% fewer rollout steps (300 against 900)" in text  # 300 / 900 - 1
-    assert "Final 32-step RMSE 0.320 ± 0.030 against 0.310 ± 0.010 (+3.2%, equal within one std" in text
+    assert "adaptive: truncation engaged, saving 65.6% [57.9%, 73.4%] of the main phase's rollout steps" in text
+    assert (
+        "Cumulative rollout steps 450 against fixed32's 1,000: -55% [-67%, -43%] over 3 paired seeds, better." in text
+    )
+    assert (
+        "in 3/3 seeds. To reach it, over the 3 seeds where both did: rollout steps -63% [-72%, -55%] (better)" in text
+    )
+    assert (
+        "Final 32-step RMSE 0.317 ± 0.025 against 0.310 ± 0.008: +2.0% [-14.4%, +18.4%] over 3 paired seeds, " in text
+    )
+    assert "no measurable difference." in text
 
-    stuck = [_cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32), _cell("adaptive", 0, "adaptive", 0.4, 1000, nan, 32)]
-    text = verdict(summarize(stuck))
-    assert "truncation did not engage" in text and "did not reach fixed32's final validation RMSE" in text
-    assert "+33.3%, worse (higher))" in text  # one seed: no std to be within
+    one = [_cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32), _cell("adaptive", 0, "adaptive", 0.4, 1000, nan, 32)]
+    text = verdict(summarize(one))
+    assert "truncation did not engage (every main-phase rollout ran to h_max 32" in text
+    assert "did not reach fixed32's final validation RMSE (seed by seed; 0.300 on average) in its one seed" in text
+    assert "+33.3% over 1 paired seed, one seed: no comparison." in text  # no spread: no better or worse
 
-    # Two of 1,000 steps saved (Ant quick: 31.98 of 32) is no engagement: the 1% rule of ENGAGED_FRACTION.
-    barely = [
-        _cell("fixed32", 0, "fixed", 0.30, 1000, 1000, 32),
-        _cell("adaptive", 0, "adaptive", 0.3, 998, 998, 31.98),
+
+def test_reach_saving_pairs_the_seeds_that_reached() -> None:
+    # The reference reaches in 1,000 / 1,600 / 1,000 steps; the variant in 900 / never / 900. Over all of the
+    # reference's seeds against the variant's reaching ones, 900 / 1,200 - 1 = -25%; paired, -10% in each seed.
+    cells = [
+        *(_cell("fixed32", seed, "fixed", 0.3, 2000, reach, 32) for seed, reach in enumerate((1000, 1600, 1000))),
+        *(_cell("fixed8", seed, "fixed", 0.3, 500, reach, 8) for seed, reach in enumerate((900, nan, 900))),
     ]
-    assert "truncation did not engage (mean executed rollout length 31.98" in verdict(summarize(barely))
+    row = summarize(cells)[1]
+    assert row["reached"] == 2 and row["paired"]["reach_steps"]["seeds"] == 2
+    assert row["paired"]["reach_steps"]["mean"] == pytest.approx(-0.1)
+    assert "| -10% [-10%, -10%] (2/3) |" in markdown_table(summarize(cells))
+    text = verdict(summarize(cells))
+    assert "in 2/3 seeds. To reach it, over the 2 seeds where both did: rollout steps -10% [-10%, -10%], FLOPs" in text
+    assert "No saving is claimed: 1 of its 3 seeds did not reach it." in text
+    assert "25%" not in text and "(better)" not in text
+
+
+def test_truncation_is_engaged_only_when_its_interval_excludes_none() -> None:
+    # A few steps saved in one seed of three (anchor@8 on ANYmal quick: 31.96 of 32) is not measurably more than none.
+    cells = [_cell("fixed32", seed, "fixed", 0.3, 1000, 1000, 32) for seed in range(3)]
+    barely = [
+        _cell("adaptive", seed, "adaptive", 0.3, 1000, 1000, length) for seed, length in enumerate((31.88, 32, 32))
+    ]
+    text = verdict(summarize(cells + barely))
+    assert "adaptive: truncation saved 0.1% [-0.4%, 0.7%] of the main phase's rollout steps, not measurably" in text
+    steady = [
+        _cell("adaptive", seed, "adaptive", 0.3, 990, 990, length) for seed, length in enumerate((31.8, 31.7, 31.8))
+    ]
+    assert "adaptive: truncation engaged, saving 0.7% [0.3%, 1.2%]" in verdict(summarize(cells + steady))
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +169,7 @@ def test_compare_writes_the_table_figures_and_resumes_cell_by_cell(variants, tmp
         ("adaptive", 1),
     ]
     adaptive = result["summary"][1]
-    assert adaptive["main_rollout_length"] == 4.0 and adaptive["delta_steps_pct"] < 0
+    assert adaptive["main_rollout_length"] == 4.0 and adaptive["paired"]["rollout_steps"]["high"] < 0
     assert (out / "fixed32_seed0" / "checkpoint.pt").is_file() and (out / "adaptive_seed1" / "cell.json").is_file()
     assert "| adaptive | 2 |" in (out / "compare.md").read_text()
     assert len((out / "compare.csv").read_text().splitlines()) == 5

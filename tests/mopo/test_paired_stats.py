@@ -65,7 +65,7 @@ def test_the_verdict_comes_from_the_interval_alone() -> None:
 def test_describe() -> None:
     relative = paired_relative({0: 40.0, 1: 40.0}, {0: 100.0, 1: 100.0})
     assert describe(relative, "{:+.0f}", 100.0, "%") == "-60% [-60%, -60%]"
-    assert describe(t_interval([0.5]), "{:.2f}") == "0.50 (one seed: no interval)"
+    assert describe(t_interval([0.5]), "{:.2f}") == "0.50"
     assert describe(t_interval([])) == "n/a"
 
 
