@@ -1,6 +1,6 @@
 """A λ sweep's numbers as a decision aid (paper, Appendix C): per (λ, κ) mean ± std over seeds, the iteration where
 imagination and simulation separate, the λ an offline rule picks beside the one the simulator would pick, and a
-verdict computed from the numbers.
+verdict computed from the numbers, its comparisons paired by seed (:mod:`mopo.paired_stats`).
 
 Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what they do not hold directly:
 
@@ -11,15 +11,22 @@ Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what t
   reward per step times the horizon (``behaviour.best_return_at_horizon``); ``improvement`` = simulated - behaviour;
 - ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`).
 
-Rules, stated once:
+Rules, stated once (intervals are 95 % t-intervals over seeds; "measurably" means the interval excludes 0):
 
+- **Gap trend** (:func:`gap_trend`): the size of the gap |imagined - simulated| per cell against λ, Spearman's ρ
+  with a permutation test that permutes λ within each seed (:func:`~mopo.paired_stats.permutation_trend`); it
+  shrinks or grows only when |ρ| >= :data:`~mopo.paired_stats.TREND_MIN_RHO` and p <
+  :data:`~mopo.paired_stats.TREND_LEVEL`, else there is no trend.
+- **Against the behaviour policy**: ``improvement`` is already a paired difference (the same starts, the same
+  horizon, per seed); a λ's policy beats the behaviour policy when its interval lies above 0.
 - **Separation** (:func:`separation_iteration`): the first simulator-evaluation iteration from which on the mean
   gap (imagined - simulated) exceeds :data:`SEPARATION_FRACTION` of |imagined| at every later evaluation.
-- **Offline λ pick** (:func:`pick_offline`): the largest λ whose mean offline criterion (the selected checkpoint's
-  penalized imagined return from training-split starts) is within one seed std of the best mean: a larger penalty
-  is the safer policy (it stays where the model is certain) and is taken as long as it costs no more than seed
-  noise on the objective PPO maximized. The simulator's pick (:func:`pick_simulated`) is the best mean simulated
-  return, shown beside it and never used by the offline rule.
+- **Offline λ pick** (:func:`pick_offline`): the largest λ whose offline criterion (the selected checkpoint's
+  penalized imagined return from training-split starts) is not measurably below the best mean's: the interval of
+  its paired difference to the best, over the seeds both have, includes 0 (one seed: the best alone). A larger
+  penalty is the safer policy (it stays where the model is certain) and is taken as long as it costs nothing
+  measurable on the objective PPO maximized. The simulator's pick (:func:`pick_simulated`) is the best mean
+  simulated return, shown beside it, set against the offline pick seed by seed, and never used by the offline rule.
 """
 
 from __future__ import annotations
@@ -29,6 +36,18 @@ from typing import Any
 
 import numpy as np
 
+from mopo.paired_stats import (
+    CONFIDENCE,
+    TREND_LEVEL,
+    TREND_MIN_RHO,
+    Interval,
+    Trend,
+    describe,
+    judge,
+    paired_difference,
+    permutation_trend,
+    t_interval,
+)
 from worldmodel.metrics import read_jsonl
 
 SEPARATION_FRACTION = 0.1
@@ -47,7 +66,7 @@ STATS = (
     "selected_iteration",
     "regret",
 )
-"""The per-cell numbers summarized as mean ± std over seeds."""
+"""The per-cell numbers summarized as mean ± std over seeds, and kept per seed for the paired comparisons."""
 
 
 def cell_row(cell: dict[str, Any]) -> dict[str, Any]:
@@ -85,15 +104,18 @@ def group_key(cell: dict[str, Any]) -> tuple[float, float | None]:
 
 
 def summarize(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (λ, κ), sorted by κ then λ: ``penalty_lambda``, ``truncate_kappa``, ``seeds`` and a
-    ``(mean, std)`` pair over the seeds for every key of :data:`STATS`."""
+    """One row per (λ, κ), sorted by κ then λ: ``penalty_lambda``, ``truncate_kappa``, ``seeds``, a ``(mean, std)``
+    pair over the seeds for every key of :data:`STATS`, and ``per_seed``: ``{key: {seed: value}}`` of the same."""
     rows = [cell_row(cell) for cell in cells]
     keys = sorted({group_key(row) for row in rows}, key=lambda k: (-np.inf if k[1] is None else k[1], k[0]))
     summary = []
     for key in keys:
         group = [row for row in rows if group_key(row) == key]
         stats = {name: _stats([row.get(name) for row in group]) for name in STATS}
-        summary.append({"penalty_lambda": key[0], "truncate_kappa": key[1], "seeds": len(group), **stats})
+        per_seed = {name: {row["seed"]: row.get(name) for row in group} for name in STATS}
+        summary.append(
+            {"penalty_lambda": key[0], "truncate_kappa": key[1], "seeds": len(group), **stats, "per_seed": per_seed}
+        )
     return summary
 
 
@@ -133,13 +155,29 @@ def _label(row: dict[str, Any]) -> str:
     return f"λ={row['penalty_lambda']:g}" + (f", κ={kappa:g}" if kappa is not None else "")
 
 
+def _seeds(interval: Interval, kind: str = "") -> str:
+    """``"3 seeds"``, ``"1 paired seed"``: the count behind an interval."""
+    return f"{interval['seeds']} {kind}seed{'s' if interval['seeds'] != 1 else ''}"
+
+
+def _seed_interval(row: dict[str, Any], key: str) -> Interval:
+    return t_interval(list(row["per_seed"][key].values()))
+
+
 def pick_offline(summary: list[dict[str, Any]], key: str = "offline_return") -> dict[str, Any] | None:
-    """The offline rule's row (module docstring), or None when no row has the criterion."""
+    """The offline rule's row (module docstring), or None when no row has the criterion. Among equal best means the
+    largest λ is the best."""
     known = [row for row in summary if np.isfinite(row[key][0])]
     if not known:
         return None
-    best = max(known, key=lambda row: row[key][0])
-    close = [row for row in known if row[key][0] >= best[key][0] - best[key][1]]
+    best = max(known, key=lambda row: (row[key][0], row["penalty_lambda"]))
+    close = [
+        row
+        for row in known
+        if row is best
+        or judge(paired_difference(row["per_seed"][key], best["per_seed"][key]), "higher")
+        in ("no measurable difference", "better")
+    ]
     return max(close, key=lambda row: (row["penalty_lambda"], row[key][0]))
 
 
@@ -149,20 +187,18 @@ def pick_simulated(summary: list[dict[str, Any]]) -> dict[str, Any] | None:
     return max(known, key=lambda row: row["simulated_return"][0]) if known else None
 
 
-def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation of (n,) ``x`` and ``y`` (average ranks on ties); NaN when a side is constant."""
-
-    def ranks(values: np.ndarray) -> np.ndarray:
-        order = np.empty(len(values))
-        order[values.argsort(kind="stable")] = np.arange(len(values))
-        for value in np.unique(values):
-            order[values == value] = order[values == value].mean()
-        return order
-
-    rx, ry = ranks(np.asarray(x, dtype=float)), ranks(np.asarray(y, dtype=float))
-    if rx.std() == 0 or ry.std() == 0:
-        return float("nan")
-    return float(np.corrcoef(rx, ry)[0, 1])
+def gap_trend(rows: list[dict[str, Any]]) -> Trend:
+    """The gap rule of the module docstring over ``rows`` (one κ): |gap| of every cell against its λ, λ permuted within
+    each seed. The claim is about the size of the mismatch: a negative gap (pessimistic imagination) shrinking towards
+    0 is a shrinking gap."""
+    cells = [
+        (row["penalty_lambda"], seed, abs(gap))
+        for row in rows
+        for seed, gap in row["per_seed"]["gap"].items()
+        if gap is not None and np.isfinite(gap)
+    ]
+    lambdas, seeds, sizes = zip(*cells, strict=True) if cells else ((), (), ())
+    return permutation_trend(lambdas, sizes, seeds)
 
 
 def _gap_sentence(summary: list[dict[str, Any]]) -> str:
@@ -170,25 +206,39 @@ def _gap_sentence(summary: list[dict[str, Any]]) -> str:
     for kappa in dict.fromkeys(row["truncate_kappa"] for row in summary):
         rows = [row for row in summary if row["truncate_kappa"] == kappa and np.isfinite(row["gap"][0])]
         where = f" (κ={kappa:g})" if kappa is not None else ""
-        numbers = ", ".join(f"λ={row['penalty_lambda']:g}: {row['gap'][0]:.3g} ± {row['gap'][1]:.2g}" for row in rows)
+        intervals = [_seed_interval(row, "gap") for row in rows]
+        counts = {interval["seeds"] for interval in intervals}
+        numbers = ", ".join(
+            f"λ={row['penalty_lambda']:g}: {describe(interval)}"
+            + ("" if len(counts) == 1 else f" ({_seeds(interval)})")
+            for row, interval in zip(rows, intervals, strict=True)
+        )
+        over = f"over {_seeds(intervals[0])} at each λ" if len(counts) == 1 else "over seeds"
         if len(rows) < 2:
             parts.append(f"With one λ{where} there is no trend of the gap to judge ({numbers or 'no gap'}).")
             continue
-        # The claim is about the size of the mismatch: a negative gap (pessimistic imagination) shrinks towards 0.
-        sizes = np.abs(np.array([r["gap"][0] for r in rows]))
-        rho = spearman(np.array([r["penalty_lambda"] for r in rows]), sizes)
-        trend = "shrinks" if rho < 0 else "grows" if rho > 0 else "shows no monotone trend"
-        signs = np.sign([r["gap"][0] for r in rows])
+        trend = gap_trend(rows)
+        words = {"decreasing": "shrinks with λ", "increasing": "grows with λ", "no trend": "shows no trend over λ"}
+        how = (
+            f"exact over all {trend['arrangements']:,} arrangements"
+            if trend["exact"]
+            else f"{trend['arrangements']:,} seeded arrangements"
+        )
+        cells = sum(interval["seeds"] for interval in intervals)
+        above = all(interval["low"] > 0 for interval in intervals)
+        below = all(interval["high"] < 0 for interval in intervals)
         side = (
-            " Imagination overestimates at every λ (gap > 0)."
-            if (signs > 0).all()
-            else " Imagination underestimates at every λ (gap < 0)."
-            if (signs < 0).all()
+            " Imagination overestimates measurably at every λ (gap > 0)."
+            if above
+            else " Imagination underestimates measurably at every λ (gap < 0)."
+            if below
             else ""
         )
         parts.append(
-            f"The size of the imagined-to-simulated gap |gap|{where} {trend} with λ (Spearman ρ = {rho:+.2f} over "
-            f"{len(rows)} λ values; mean gap {numbers}).{side}"
+            f"The size of the imagined-to-simulated gap |gap|{where} {words[trend['verdict']]} (Spearman ρ = "
+            f"{trend['rho']:+.2f} over {cells} cells of {len(rows)} λ values, permutation p = {trend['p_value']:.2g}, "
+            f"λ permuted within each seed, {how}; a trend needs |ρ| ≥ {TREND_MIN_RHO:g} and p < {TREND_LEVEL:g}; "
+            f"mean gap with its {100 * CONFIDENCE:.0f}% t-interval {over}: {numbers}).{side}"
         )
     return " ".join(parts)
 
@@ -197,16 +247,22 @@ def _behaviour_sentence(summary: list[dict[str, Any]]) -> str:
     known = [row for row in summary if np.isfinite(row["improvement"][0])]
     if not known:
         return "The behaviour policy's return is unknown (no behaviour.jsonl beside the dataset); nothing is compared."
-    beats = [row for row in known if row["improvement"][0] > row["improvement"][1] and row["improvement"][0] > 0]
-    best = max(known, key=lambda row: row["improvement"][0])
-    spread = "" if best["seeds"] > 1 else " (one seed: no spread over seeds to compare with)"
+    intervals = {_label(row): _seed_interval(row, "improvement") for row in known}
+    beats = [label for label, interval in intervals.items() if judge(interval, "higher") == "better"]
     if beats:
-        names = ", ".join(f"{_label(r)} (+{r['improvement'][0]:.3g} ± {r['improvement'][1]:.2g})" for r in beats)
-        return f"The offline policy beats the behaviour policy by more than the seeds' std at {names}{spread}."
+        names = ", ".join(
+            f"{label} ({describe(intervals[label], '{:+.3g}')}, {_seeds(intervals[label])})" for label in beats
+        )
+        return (
+            "The offline policy measurably beats the behaviour policy from the same starts (simulated - behaviour "
+            f"per seed, {100 * CONFIDENCE:.0f}% t-interval above 0) at {names}."
+        )
+    best = max(known, key=lambda row: row["improvement"][0])
+    interval = intervals[_label(best)]
     return (
-        "No λ's offline policy beats the behaviour policy by more than the seeds' std; the best is "
-        f"{_label(best)} with simulated - behaviour = {best['improvement'][0]:+.3g} ± {best['improvement'][1]:.2g}"
-        f"{spread}."
+        "No λ's offline policy measurably beats the behaviour policy from the same starts; the best is "
+        f"{_label(best)} with simulated - behaviour = {describe(interval, '{:+.3g}')} over {_seeds(interval)}, "
+        f"{judge(interval, 'higher')}."
     )
 
 
@@ -215,15 +271,17 @@ def _pick_sentence(summary: list[dict[str, Any]]) -> str:
     if offline is None:
         return "No cell has an offline selection criterion, so the offline rule picks no λ."
     text = (
-        f"On this data pick {_label(offline)} (offline rule: the largest λ whose offline criterion is within one "
-        f"seed std of the best; its criterion {offline['offline_return'][0]:.3g} ± {offline['offline_return'][1]:.2g}, "
-        f"simulated return {offline['simulated_return'][0]:.3g})."
+        f"On this data pick {_label(offline)} (offline rule: the largest λ whose offline criterion is not measurably "
+        "below the best's, paired by seed; its criterion "
+        f"{offline['offline_return'][0]:.3g} ± {offline['offline_return'][1]:.2g}, simulated return "
+        f"{offline['simulated_return'][0]:.3g})."
     )
     if simulated is not None and simulated is not offline:
-        loss = simulated["simulated_return"][0] - offline["simulated_return"][0]
+        gain = paired_difference(simulated["per_seed"]["simulated_return"], offline["per_seed"]["simulated_return"])
         text += (
             f" The simulator would have chosen {_label(simulated)} (simulated return "
-            f"{simulated['simulated_return'][0]:.3g}, {loss:.3g} more than the offline pick)."
+            f"{simulated['simulated_return'][0]:.3g}; against the offline pick {describe(gain, '{:+.3g}')} over "
+            f"{_seeds(gain, 'paired ')}, {judge(gain, 'higher')})."
         )
     elif simulated is not None:
         text += " The simulator would have chosen the same."
@@ -242,10 +300,10 @@ def _regret_sentence(summary: list[dict[str, Any]]) -> str:
 
 
 def verdict(summary: list[dict[str, Any]]) -> str:
-    """One paragraph from :func:`summarize`'s rows: whether the gap's size shrinks with λ (Spearman sign over λ of
-    the mean gap's absolute value, with the numbers and the gap's sign), whether any λ's offline policy beats the
-    behaviour policy by more than the seeds' std, the offline λ pick beside the simulator's, and the cost of
-    offline checkpoint selection."""
+    """One paragraph from :func:`summarize`'s rows: whether the gap's size shrinks with λ (:func:`gap_trend`, with
+    the mean gaps, their intervals and the gap's sign), whether any λ's offline policy measurably beats the
+    behaviour policy, the offline λ pick beside the simulator's (paired by seed), and the cost of offline checkpoint
+    selection."""
     parts = [_gap_sentence(summary), _behaviour_sentence(summary), _pick_sentence(summary), _regret_sentence(summary)]
     return " ".join(part for part in parts if part)
 

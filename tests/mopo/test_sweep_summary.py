@@ -1,15 +1,17 @@
-"""The sweep's decision aid on hand-made numbers: separation rule, λ picks, Spearman, verdict, table columns."""
+"""The sweep's decision aid on hand-made numbers: separation rule, paired λ picks, the gap trend's permutation test,
+verdict, table columns."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mopo.report import sweep_decision
-from mopo.sweep_summary import markdown_table, pick_offline, pick_simulated, separation_iteration, spearman, summarize
+from mopo.sweep_summary import markdown_table, pick_offline, pick_simulated, separation_iteration, summarize
 
 
 def cell(penalty_lambda: float, seed: int, gap: float, offline: float, simulated: float, run_dir: str = "") -> dict:
@@ -41,54 +43,66 @@ def test_separation_iteration_rule() -> None:
 
 def test_lambda_picks() -> None:
     cells = [
-        cell(0.0, 0, 9.0, 5.0, 3.0),
-        cell(0.0, 1, 9.0, 7.0, 3.0),  # λ=0: offline 6 ± 1
-        cell(1.0, 0, 4.0, 5.5, 6.0),
-        cell(1.0, 1, 4.0, 5.5, 8.0),  # λ=1: offline 5.5 ± 0, within one std of the best: the pick
-        cell(2.0, 0, 1.0, 2.0, 9.0),
-        cell(2.0, 1, 1.0, 2.0, 9.0),  # λ=2: offline 2, too far below; the simulator's best
+        *(cell(0.0, seed, 9.0, offline, 3.0) for seed, offline in enumerate((5.0, 7.0, 6.0))),  # the best: 6 ± 0.8
+        # λ=1: 5.5, 6.5, 5.0, per seed +0.5, -0.5, -1.0 from the best: interval [-2.2, +1.6], so the pick
+        *(cell(1.0, seed, 4.0, offline, 6.0 + seed) for seed, offline in enumerate((5.5, 6.5, 5.0))),
+        # λ=2: -3 from the best in every seed, measurably below; the simulator's best
+        *(cell(2.0, seed, 1.0, offline, 9.0) for seed, offline in enumerate((2.0, 4.0, 3.0))),
     ]
     summary = summarize(cells)
-    assert summary[0]["offline_return"] == pytest.approx((6.0, 1.0))
+    assert summary[0]["offline_return"] == pytest.approx((6.0, math.sqrt(2 / 3)))
+    assert summary[1]["per_seed"]["offline_return"] == {0: 5.5, 1: 6.5, 2: 5.0}
     assert pick_offline(summary)["penalty_lambda"] == 1.0
     assert pick_simulated(summary)["penalty_lambda"] == 2.0
     assert summary[0]["u_ratio"][0] == pytest.approx(0.5) and summary[0]["improvement"][0] == pytest.approx(-7.0)
+    # Two seeds cannot tell λ=2 from the best (t = 12.7): the safer, larger λ is taken.
+    assert pick_offline(summarize([c for c in cells if c["seed"] < 2]))["penalty_lambda"] == 2.0
+    # One seed allows no comparison: the best alone.
+    assert pick_offline(summarize([c for c in cells if c["seed"] == 0]))["penalty_lambda"] == 1.0
 
 
-def test_spearman() -> None:
-    assert spearman(np.array([0.0, 1.0, 2.0]), np.array([9.0, 4.0, 1.0])) == pytest.approx(-1.0)
-    assert spearman(np.array([0.0, 1.0, 2.0, 3.0]), np.array([1.0, 3.0, 2.0, 4.0])) == pytest.approx(0.8)
-    assert np.isnan(spearman(np.array([0.0, 1.0]), np.array([2.0, 2.0])))
+LAMBDAS = (0.0, 0.5, 1.0, 2.0, 5.0)
 
 
 def test_verdict_shrinking_gap_and_a_policy_that_beats_the_behaviour() -> None:
-    cells = [
-        cell(lam, seed, gap, 5.0 - lam, sim) for lam, gap, sim in ((0.0, 9.0, 9.0), (1.0, 4.0, 14.0)) for seed in (0, 1)
-    ]
-    cells[3]["simulated_return"] = 16.0  # λ=1: improvement 5 ± 1 over the behaviour's 10
+    # |gap| falls with λ in every seed, by more than the seeds differ: 5 λ x 3 seeds, (5!)^3 arrangements, so drawn.
+    cells = [cell(lam, seed, 9.0 - lam + 0.2 * seed, 5.0 - lam, 12.0 + seed) for lam in LAMBDAS for seed in range(3)]
     text = sweep_decision(cells)["verdict"]
-    assert "|gap| shrinks with λ (Spearman ρ = -1.00 over 2 λ values" in text
-    assert "Imagination overestimates at every λ (gap > 0)." in text
-    assert "λ=0: 9 ± 0" in text and "λ=1: 4 ± 0" in text
-    assert "beats the behaviour policy by more than the seeds' std at λ=1 (+5 ± 1)." in text  # λ=0: -1, not listed
-    assert "On this data pick λ=0" in text and "The simulator would have chosen λ=1" in text
-    assert "mean regret of 1" in text
+    assert "|gap| shrinks with λ (Spearman ρ = -0.9" in text
+    assert "over 15 cells of 5 λ values, permutation p = 0.0001, λ permuted within each seed, 9,999 seeded" in text
+    assert "over 3 seeds at each λ: λ=0: 9.2 [8.7, 9.7], λ=0.5" in text  # 9, 9.2, 9.4: ± 4.303 * 0.2 / sqrt(3)
+    assert "Imagination overestimates measurably at every λ (gap > 0)." in text
+    # simulated - behaviour = 2, 3, 4 per seed: 3 ± 4.303 / sqrt(3)
+    assert "measurably beats the behaviour policy from the same starts" in text and "λ=0 (+3 [+0.516, +5.48]" in text
+    assert "On this data pick λ=0" in text
 
 
 def test_verdict_judges_the_size_of_a_negative_gap() -> None:
-    cells = [cell(lam, 0, gap, 1.0, 4.0) for lam, gap in ((0.0, -3.0), (1.0, -2.0), (5.0, -0.5))]
+    cells = [cell(lam, seed, -3.0 / (1.0 + lam) - 0.1 * seed, 1.0, 4.0) for lam in LAMBDAS for seed in range(3)]
     text = sweep_decision(cells)["verdict"]
-    assert "|gap| shrinks with λ (Spearman ρ = -1.00 over 3 λ values" in text  # -3 -> -0.5 is closer to sim
-    assert "Imagination underestimates at every λ (gap < 0)." in text
+    assert "|gap| shrinks with λ (Spearman ρ = -0.9" in text  # -3 -> -0.5 is closer to the simulator
+    assert "Imagination underestimates measurably at every λ (gap < 0)." in text
 
 
-def test_verdict_growing_gap_and_no_policy_better_than_the_behaviour() -> None:
-    cells = [cell(lam, 0, gap, 1.0, 4.0) for lam, gap in ((0.0, 1.0), (1.0, 2.0), (5.0, 3.0))]
-    text = sweep_decision(cells)["verdict"]
-    assert "|gap| grows with λ (Spearman ρ = +1.00 over 3 λ values" in text
-    assert "No λ's offline policy beats the behaviour policy by more than the seeds' std" in text
-    assert "one seed" in text
+def test_verdict_needs_a_measurable_trend_and_difference() -> None:
+    # A perfect order over 3 λ values of one seed is one of 3! = 6 orders: p = 2/6, no trend.
+    few = [cell(lam, 0, gap, 1.0, 4.0) for lam, gap in ((0.0, 1.0), (1.0, 2.0), (5.0, 3.0))]
+    text = sweep_decision(few)["verdict"]
+    assert "|gap| shows no trend over λ (Spearman ρ = +1.00 over 3 cells of 3 λ values, permutation p = 0.33" in text
+    assert "exact over all 6 arrangements" in text
+    assert "No λ's offline policy measurably beats the behaviour policy" in text
+    assert "over 1 seed, one seed: no comparison." in text
     assert "On this data pick λ=5" in text  # equal offline criteria: the largest λ
+    # Over 5 λ values a perfect order is 2 of 120 orders: it grows.
+    five = [cell(lam, 0, 1.0 + lam, 1.0, 4.0) for lam in LAMBDAS]
+    assert (
+        "|gap| grows with λ (Spearman ρ = +1.00 over 5 cells of 5 λ values, permutation p = 0.017,"
+        in (sweep_decision(five)["verdict"])
+    )
+    # A flat sweep: seed noise and no order in λ.
+    noise = (3.0, 1.0, 2.0, 1.5, 2.5, 1.0, 2.9, 1.1, 2.0, 1.2, 3.1, 1.9, 2.0, 1.0, 2.6)
+    flat = [cell(lam, seed, noise[3 * i + seed], 1.0, 4.0) for i, lam in enumerate(LAMBDAS) for seed in range(3)]
+    assert "|gap| shows no trend over λ" in sweep_decision(flat)["verdict"]
 
 
 def test_table_columns_and_curves(tmp_path: Path) -> None:
