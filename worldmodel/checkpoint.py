@@ -2,7 +2,8 @@
 
 A checkpoint holds the weights, the model config, the normalizer, the full training config, the dataset
 metadata (task, dims, state layout), the iteration, the optimizer and RNG states and the counters, so
-that training resumes exactly and downstream code (imagination, evaluation) needs nothing else.
+that training resumes exactly and downstream code (imagination, evaluation) needs nothing else. All of it is tensors
+and plain data, read weights-only (:mod:`worldmodel.safe_load`).
 """
 
 from __future__ import annotations
@@ -18,24 +19,27 @@ from worldmodel.dataset_format import DatasetMeta
 from worldmodel.errors import ConfigError, name_some, nonfinite_parameters
 from worldmodel.model import ModelConfig, WorldModel
 from worldmodel.normalizer import Normalizer
+from worldmodel.safe_load import load_weights_only
 from worldmodel.train_config import TrainConfig
 
 CHECKPOINT_FORMAT = 2
 
 
 def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
-    """Reads a world-model checkpoint with a clear error for a missing or unreadable file.
+    """Reads a world-model checkpoint, as tensors and plain data only (:func:`~worldmodel.safe_load.load_weights_only`),
+    with a clear error for a missing, unreadable or unsafe file.
 
     Its training config comes back in today's key names (:func:`worldmodel.config.upgrade`), whatever version of
     the package wrote it.
+
+    Raises:
+        UnsafeFileError: If the file refers to code or objects other than tensors and plain data (nothing of it ran).
+        ConfigError: If it is missing, unreadable or not a world-model checkpoint of this package.
     """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"world-model checkpoint {path} does not exist; train one with mopo train-wm")
-    try:
-        state = torch.load(path, map_location=device, weights_only=False)
-    except Exception as error:  # torch raises many types for a corrupt file
-        raise ConfigError(f"world-model checkpoint {path} cannot be read ({error}); it may be truncated") from error
+    state = load_weights_only(path, "world-model checkpoint", "mopo train-wm", device)
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: not a world-model checkpoint of this package (format {CHECKPOINT_FORMAT})")
     return {**state, "config": upgrade(TrainConfig, state["config"])}
@@ -67,8 +71,9 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
     """Loads a checkpoint (a file, or a run folder holding ``checkpoint.pt``) into a ready model.
 
     Raises:
-        ConfigError: If the file is missing or unreadable, the weights do not fit their config, or a weight is NaN
-            or infinite (a diverged training run: imagination on it would be NaN from the first step).
+        ConfigError: If the file is missing, unreadable or unsafe (:func:`load_checkpoint`), the weights do not fit
+            their config, or a weight is NaN or infinite (a diverged training run: imagination on it would be NaN from
+            the first step).
     """
     path = Path(path)
     if path.is_dir():

@@ -1,5 +1,5 @@
-"""The package's error types that the CLI turns into one line (a config that does not fit its schema, a training
-run that became non-finite), and the finiteness check behind the latter."""
+"""The package's error types that the CLI turns into one line (a config that does not fit its schema, a file that
+would run code when loaded, a training run that became non-finite), and the finiteness check behind the last."""
 
 from __future__ import annotations
 
@@ -8,6 +8,10 @@ import torch
 
 class ConfigError(ValueError):
     """A user-supplied config (file, override or value) does not fit the schema."""
+
+
+class UnsafeFileError(ConfigError):
+    """A file read from disk names code or objects other than tensors and plain data; it was not loaded."""
 
 
 class NonFiniteTrainingError(RuntimeError):
