@@ -20,6 +20,8 @@ run with :class:`~worldmodel.errors.NonFiniteTrainingError` (iteration and term 
 logged, evaluated or checkpointed, so the last checkpoint on disk is the last good one; :meth:`MopoRunner.save`
 refuses non-finite parameters too. The checkpoint's ``iter`` is written so that rsl-rl's ``load`` resumes at the
 right index on either major (:func:`~mopo.rsl_compat.checkpoint_iteration`); nothing else differs.
+:meth:`MopoRunner.load` reads the file weights-only (:mod:`worldmodel.safe_load`) and hands the dict to rsl-rl's own
+restore steps (:meth:`MopoRunner.restore`), so no file given to this runner runs code.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from mopo.rsl_compat import checkpoint_iteration, update_losses
 from worldmodel.errors import NonFiniteTrainingError, name_some, nonfinite_parameters
 from worldmodel.io import atomic_write
 from worldmodel.metrics import MetricLogger
+from worldmodel.safe_load import load_weights_only
 
 MOPO_PPO = f"{__name__}:MopoPPO"
 """``algorithm.class_name`` that :class:`MopoRunner` needs in its train config."""
@@ -163,9 +166,31 @@ class MopoRunner(OnPolicyRunner):
         self._total = 0
         self.alg.update_listeners.append(self._end_iteration)
 
-    def resume(self, path: Path, map_location: str | None = None) -> dict[str, Any]:
-        """Loads a checkpoint written by :meth:`train` (weights, optimizer, iteration) and returns its ``infos``."""
-        infos = self.load(str(path), map_location=map_location)
+    def load(
+        self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None
+    ) -> dict:
+        """rsl-rl's ``load`` with the file read as tensors and plain data only (:func:`load_weights_only`; rsl-rl
+        reads it with ``weights_only=False``, which runs whatever the file holds), then :meth:`restore`.
+
+        Raises:
+            UnsafeFileError: If the file refers to code or objects other than tensors and plain data.
+            ConfigError: If it cannot be read.
+        """
+        loaded = load_weights_only(path, "policy checkpoint", "mopo train-policy", map_location)
+        return self.restore(loaded, load_cfg, strict)
+
+    def restore(self, loaded: dict[str, Any], load_cfg: dict | None = None, strict: bool = True) -> dict:
+        """What rsl-rl's ``load`` (the same in 5.0 to 6.x) does with the dict it read: the algorithm's models and
+        states (``load_cfg`` picks which, None all), the iteration index where ``load_cfg`` asks for it; returns the
+        checkpoint's ``infos``."""
+        if self.alg.load(loaded, load_cfg, strict):
+            self.current_learning_iteration = loaded["iter"]
+        return loaded["infos"]
+
+    def resume(self, loaded: dict[str, Any]) -> dict[str, Any]:
+        """Restores a checkpoint written by :meth:`train`, read with :func:`load_weights_only` (weights, optimizer,
+        iteration, :attr:`iterations_done`); returns its ``infos``."""
+        infos = self.restore(loaded)
         self.iterations_done = int(infos["completed_iterations"])
         return infos
 

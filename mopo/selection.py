@@ -44,6 +44,7 @@ from mopo.starts import draw_starts
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import replace
 from worldmodel.io import atomic_torch_save
+from worldmodel.safe_load import load_weights_only
 
 CRITERION = "offline_penalized_return"
 """Name of the selection criterion recorded with every choice (module docstring)."""
@@ -130,9 +131,14 @@ def drop_candidates_after(run_dir: Path, iteration: int) -> None:
 
 
 def read_candidates(run_dir: Path) -> list[dict[str, Any]]:
-    """Every candidate file of ``run_dir`` (weights included), by iteration."""
+    """Every candidate file of ``run_dir`` (weights included), by iteration, read weights-only.
+
+    Raises:
+        UnsafeFileError: If one refers to code or objects other than tensors and plain data (nothing of it ran).
+        ConfigError: If one cannot be read.
+    """
     files = sorted((Path(run_dir) / CANDIDATES).glob("iteration_*.pt"))
-    return [torch.load(path, map_location="cpu", weights_only=False) for path in files]
+    return [load_weights_only(path, "policy candidate", "mopo train-policy", "cpu") for path in files]
 
 
 def choose(candidates: list[dict[str, Any]]) -> dict[str, Any] | None:

@@ -65,6 +65,7 @@ from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
 from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
+from worldmodel.safe_load import load_weights_only
 
 ProgressCallback = Callable[[dict[str, Any]], None]
 
@@ -146,6 +147,8 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
 
     Raises:
         ConfigError: On an empty or missing world model, or a run folder that cannot be resumed.
+        UnsafeFileError: If the world model or the run's checkpoint refers to code or objects other than tensors and
+            plain data (nothing of it ran).
         FileExistsError: If ``run_dir`` holds a checkpoint and ``resume`` is false.
         FolderLockedError: If another process trains into ``run_dir``.
         NonFiniteTrainingError: If PPO's losses or parameters become non-finite (the last checkpoint is kept).
@@ -159,6 +162,7 @@ def _train_policy_locked(
     config: MopoConfig, run_dir: Path, checkpoint: Path, progress: ProgressCallback | None
 ) -> dict[str, Any]:
     device = resolve_device(config.device)
+    previous = _read_checkpoint(checkpoint, config, device)  # before anything is built: a refused file stops at once
     world_model = load_world_model(config.world_model, device)
     if config.torch_threads > 0:
         torch.set_num_threads(config.torch_threads)
@@ -175,7 +179,7 @@ def _train_policy_locked(
     with _console(rsl_dir):
         train_cfg = runner_config(config, algorithm=MOPO_PPO)
         runner = MopoRunner(stats_env, train_cfg, log_dir=str(rsl_dir) if rsl_dir else None, device=str(device))
-    completed = _resume(runner, env, checkpoint, config, device)
+    completed = _resume(runner, env, previous, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
     drop_rows_after(run_dir / "metrics.jsonl", completed)
@@ -232,19 +236,31 @@ def _console(rsl_dir: Path | None) -> contextlib.AbstractContextManager[None]:
     return rsl_rl_console(rsl_dir / "rsl_rl.log" if rsl_dir is not None else None)
 
 
-def _resume(runner: MopoRunner, env: ImaginationEnv, checkpoint: Path, config: MopoConfig, device: torch.device) -> int:
-    """Loads ``checkpoint`` into ``runner`` when it exists and reseeds the imagined env; returns iterations done.
+def _read_checkpoint(checkpoint: Path, config: MopoConfig, device: torch.device) -> dict[str, Any] | None:
+    """The run's checkpoint, read weights-only, when it exists and this config may resume it; None when it does not
+    exist.
 
     Raises:
-        ConfigError: If the checkpoint is not a ``train-policy`` one or its config differs (:data:`RESUMABLE_CHANGES`).
+        UnsafeFileError: If it refers to code or objects other than tensors and plain data (nothing of it ran).
+        ConfigError: If it is unreadable, not a ``train-policy`` checkpoint, or its config differs
+            (:data:`RESUMABLE_CHANGES`).
     """
     if not checkpoint.exists():
-        return 0
-    infos = torch.load(checkpoint, map_location=device, weights_only=False).get("infos") or {}
+        return None
+    previous = load_weights_only(checkpoint, "train-policy checkpoint", "mopo train-policy", device)
+    infos = (previous.get("infos") if isinstance(previous, dict) else None) or {}
     if "completed_iterations" not in infos:
         raise ConfigError(f"{checkpoint}: not a mopo train-policy checkpoint (no completed_iterations)")
     _check_resumable(infos["mopo"]["config"], config, checkpoint)
-    runner.resume(checkpoint, map_location=str(device))
+    return previous
+
+
+def _resume(runner: MopoRunner, env: ImaginationEnv, previous: dict[str, Any] | None, config: MopoConfig) -> int:
+    """Restores ``previous`` (:func:`_read_checkpoint`) into ``runner`` and reseeds the imagined env; returns
+    iterations done (0 without a checkpoint)."""
+    if previous is None:
+        return 0
+    runner.resume(previous)
     env.reseed(config.seed + runner.iterations_done)
     env.reset()
     return runner.iterations_done

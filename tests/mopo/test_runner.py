@@ -86,7 +86,7 @@ def test_resume_continues_the_count_and_rsl_rls_iteration_index(make_env, tmp_pa
     first = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     train(first, 3, tmp_path, Recorder())
     resumed = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
-    assert resumed.resume(tmp_path / "checkpoint.pt")["completed_iterations"] == 3
+    assert resumed.resume(torch.load(tmp_path / "checkpoint.pt", weights_only=True))["completed_iterations"] == 3
     recorder = Recorder()
     train(resumed, 5, tmp_path, recorder)
     assert recorder.evaluations == [5]  # K = 2 counted from the resume point
