@@ -53,7 +53,7 @@ def test_collection_records_every_transition_in_valid_segments(collection) -> No
     assert [u.iteration for u in updates] == [1, 2] and updates[-1].transitions == 320
     rows = [json.loads(line) for line in (out / "behaviour.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [0, 1] and rows[-1]["transitions"] == 320
-    checkpoint = torch.load(out / "ppo_final.pt", weights_only=False)
+    checkpoint = torch.load(out / "ppo_final.pt", weights_only=True)
     assert {"actor_state_dict", "critic_state_dict"} <= set(checkpoint)
 
 

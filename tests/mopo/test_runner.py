@@ -12,7 +12,8 @@ from rsl_rl.runners import OnPolicyRunner
 from envs.collect import CollectConfig
 from envs.ppo import runner_config
 from mopo.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks, UpdateRecord
-from worldmodel.errors import NonFiniteTrainingError
+from tests.reliability.test_untrusted_files import write_code_running
+from worldmodel.errors import NonFiniteTrainingError, UnsafeFileError
 from worldmodel.metrics import JsonlWriter, MetricLogger, read_jsonl
 
 
@@ -77,7 +78,7 @@ def test_hooks_fire_every_iteration_and_every_k(make_env, tmp_path: Path) -> Non
     assert [(row["step"], row["sim/iteration"]) for row in sim_rows] == [(2, 2.0), (4, 4.0), (5, 5.0)]
     assert [update["iteration"] for update in recorder.progress] == [1, 2, 2, 3, 4, 4, 5, 5]
     assert all(update["total"] == 5 for update in recorder.progress)
-    infos = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["infos"]
+    infos = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["infos"]
     assert infos == {"completed_iterations": 5, "note": "tiny"}
 
 
@@ -96,6 +97,21 @@ def test_resume_continues_the_count_and_rsl_rls_iteration_index(make_env, tmp_pa
     assert resumed.current_learning_iteration == 4
     for name, tensor in first.alg.save()["actor_state_dict"].items():
         assert not torch.equal(tensor, resumed.alg.save()["actor_state_dict"][name])  # two more updates moved it
+
+
+def test_rsl_rls_load_reads_the_file_weights_only(make_env, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    first = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
+    train(first, 2, tmp_path, Recorder())
+    fresh = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
+    assert fresh.load(str(tmp_path / "checkpoint.pt")) == {"completed_iterations": 2, "note": "tiny"}
+    for name, tensor in first.alg.save()["actor_state_dict"].items():
+        assert torch.equal(tensor, fresh.alg.save()["actor_state_dict"][name])
+    saved = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    planted = write_code_running(tmp_path / "planted.pt", tmp_path / "ran", saved)
+    with pytest.raises(UnsafeFileError, match=r"planted\.pt holds code"):
+        fresh.load(str(planted))
+    assert not (tmp_path / "ran").exists()
 
 
 def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> None:
@@ -123,7 +139,7 @@ def test_a_diverging_policy_stops_before_its_checkpoint(make_env, tmp_path: Path
     torch.manual_seed(0)
     runner = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     train(runner, 2, tmp_path, Recorder())  # a good checkpoint after iteration 2
-    good = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    good = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
 
     def diverge(record: UpdateRecord) -> None:  # runs first after iteration 3's update: it left a NaN weight
         if runner.iterations_done == 2:
@@ -133,7 +149,7 @@ def test_a_diverging_policy_stops_before_its_checkpoint(make_env, tmp_path: Path
     runner.alg.update_listeners.insert(0, diverge)
     with pytest.raises(NonFiniteTrainingError, match=r"PPO diverged at iteration 3: non-finite parameters actor\."):
         train(runner, 5, tmp_path, Recorder())
-    kept = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    kept = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert kept["infos"]["completed_iterations"] == 2
     for name, tensor in good["actor_state_dict"].items():
         assert torch.equal(kept["actor_state_dict"][name], tensor)

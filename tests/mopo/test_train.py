@@ -109,7 +109,7 @@ def test_run_writes_metrics_with_imagined_and_sim_returns(trained) -> None:
 
 def test_checkpoint_and_exports(trained, task) -> None:
     run_dir, summary, _ = trained
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     assert checkpoint["infos"]["completed_iterations"] == 3
     assert checkpoint["infos"]["mopo"]["penalty_lambda"] == 0.5
     assert checkpoint["infos"]["mopo"]["uncertainty"] == "disagreement"
@@ -142,14 +142,14 @@ def test_resume_continues_from_the_checkpoint(trained, wm_run: Path, tmp_path: P
     run_dir, _, _ = trained
     copy = tmp_path / "run"
     shutil.copytree(run_dir, copy)
-    saved = torch.load(copy / "checkpoint.pt", weights_only=False)
+    saved = torch.load(copy / "checkpoint.pt", weights_only=True)
     with pytest.raises(ConfigError, match="cannot resume"):
         train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, copy, "iterations=4", "lambda=2")))
     summary = train_policy(load_config(MopoConfig, None, tiny_overrides(wm_run, copy, "iterations=4")))
     assert summary["iterations"] == 4
     steps = [row["step"] for row in read_jsonl(copy / "metrics.jsonl") if "imagination/episode_raw_return" in row]
     assert steps == [1, 2, 3, 4]
-    resumed = torch.load(copy / "checkpoint.pt", weights_only=False)
+    resumed = torch.load(copy / "checkpoint.pt", weights_only=True)
     assert resumed["infos"]["completed_iterations"] == 4
     # the resumed run started from the saved weights (the optimizer state was restored with them)
     assert resumed["optimizer_state_dict"]["state"][0]["step"] > saved["optimizer_state_dict"]["state"][0]["step"]

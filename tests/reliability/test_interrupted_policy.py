@@ -125,7 +125,7 @@ def tensors(value: Any, prefix: str = "") -> dict[str, torch.Tensor]:
 def assert_same_state(left: Path, right: Path) -> None:
     """The two files' tensors are bit equal (same seed, same ops, one thread); ``infos`` holds the run folder."""
     first, second = (
-        tensors({k: v for k, v in torch.load(path, weights_only=False).items() if k != "infos"})
+        tensors({k: v for k, v in torch.load(path, weights_only=True).items() if k != "infos"})
         for path in (left, right)
     )
     assert first.keys() == second.keys() and first
@@ -135,7 +135,7 @@ def assert_same_state(left: Path, right: Path) -> None:
 
 def assert_complete(run_dir: Path) -> None:
     assert iteration_steps(run_dir) == list(range(1, ITERATIONS + 1))  # each iteration exactly once
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     assert checkpoint["infos"]["completed_iterations"] == ITERATIONS
     assert sorted(p.name for p in (run_dir / "candidates").iterdir()) == ["iteration_000002.pt", "iteration_000004.pt"]
     assert sorted(p.name for p in (run_dir / "exported").iterdir()) == ["policy.json", "policy.onnx", "policy.pt"]
@@ -163,7 +163,7 @@ def test_train_policy_killed_after_a_checkpoint_keeps_it_and_resumes_reproducibl
     run_dir, log = tmp_path / "run", tmp_path / "log.txt"
     process = start("train-policy", policy_overrides(wm_run, run_dir), log)
     kill_when(process, lambda: (run_dir / "checkpoint.pt").exists(), "checkpoint", log)
-    done = torch.load(run_dir / "checkpoint.pt", weights_only=False)["infos"]["completed_iterations"]
+    done = torch.load(run_dir / "checkpoint.pt", weights_only=True)["infos"]["completed_iterations"]
     assert done == INTERVAL, f"killed too late: the checkpoint holds {done} iterations, not {INTERVAL}"
     candidate = f"candidates/iteration_{INTERVAL:06d}.pt"
     committed = (run_dir / candidate).read_bytes()

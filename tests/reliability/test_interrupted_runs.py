@@ -59,7 +59,7 @@ def wait_for_rows(run_dir: Path, rows: int, process: subprocess.Popen[bytes], ti
 def rerun_and_compare(linear_data: Path, run_dir: Path, interval: int, uninterrupted: dict[str, torch.Tensor]) -> None:
     assert main(["train-wm", *overrides(linear_data, run_dir, interval)]) == 0
     assert [row["step"] for row in read_jsonl(run_dir / "metrics.jsonl")] == list(range(1, ITERATIONS + 1))
-    final = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    final = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     assert final["iteration"] == ITERATIONS
     for name, value in uninterrupted.items():
         torch.testing.assert_close(final["model"][name], value, rtol=0, atol=0)  # same seed, same ops: bit equal
@@ -90,5 +90,5 @@ def test_killed_after_a_checkpoint(linear_data: Path, tmp_path: Path, uninterrup
         process.wait(timeout=10)
     finally:
         process.kill()
-    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["iteration"] in (3, 6)
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=True)["iteration"] in (3, 6)
     rerun_and_compare(linear_data, run_dir, 3, uninterrupted)

@@ -52,7 +52,7 @@ def test_divergence_stops_naming_iteration_and_term(
     run = tmp_path / "run"
     warmup = ("truncation.warmup_single_iterations=2", "truncation.warmup_full_iterations=0")  # fits 2 iterations
     Trainer(tiny_config(linear_data, run, "truncation.iterations=2", *warmup)).fit()  # checkpoint at iteration 2
-    good = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
+    good = torch.load(run / "checkpoint.pt", weights_only=True)["model"]
     trainer = Trainer(tiny_config(linear_data, run, *warmup))
     assert trainer.resume_if_possible() and trainer.iteration == 2
     diverge(trainer, cause)
@@ -63,14 +63,14 @@ def test_divergence_stops_naming_iteration_and_term(
     # so the state loss of the second minibatch is the first to fail
     assert message.split("non-finite ", 1)[1].startswith(first_term), message
     assert "non-finite parameters" in message and "last good checkpoint" in message and "\n" not in message
-    kept = torch.load(run / "checkpoint.pt", weights_only=False)
+    kept = torch.load(run / "checkpoint.pt", weights_only=True)
     assert kept["iteration"] == 2
     for name, value in good.items():
         assert torch.equal(kept["model"][name], value)
     assert [row["step"] for row in read_jsonl(run / "metrics.jsonl")] == [1, 2]  # the bad iteration is not logged
     with pytest.raises(NonFiniteTrainingError, match="not written"):
         trainer.save_checkpoint(run / "checkpoint.pt")
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 2
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["iteration"] == 2
 
 
 def test_a_nan_world_model_is_refused_before_policy_training(
