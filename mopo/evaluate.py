@@ -1,11 +1,13 @@
 """``mopo evaluate``: an exported policy against a world model, in imagination and in the simulator.
 
 ``mopo evaluate policy=<run or policy.pt> world_model=<run or checkpoint.pt>`` loads the policy
-(:func:`mopo.policy_file.load_policy`) and the world model, runs :class:`~mopo.sim_evaluator.SimEvaluator` from
+(:func:`load_evaluated_policy`: an exported offline policy, or a collection's rsl-rl PPO checkpoint, the behaviour
+policy, :mod:`mopo.behaviour_policy`) and the world model, runs :class:`~mopo.sim_evaluator.SimEvaluator` from
 ``eval.num_starts`` held-out starts for ``eval.horizon`` steps (default 160, the imagination depth) and writes the
 report (:class:`~mopo.backend_comparison.EvaluationResult`): imagined return with and without the penalty, the
 simulated return, their gap, ``u``, episode lengths and end causes, per-step state RMSE, and the behaviour policy
-that collected the data (:mod:`mopo.behaviour`).
+that collected the data (:mod:`mopo.behaviour`). The JSON is ``evaluation.json``; ``evaluation.md`` beside it is the
+short table of :func:`evaluation_table`.
 
 A ``mopo train-policy`` run folder as ``policy`` also gives the defaults of ``world_model`` and ``imagination``
 (what the run recorded), below the YAML files and overrides (:func:`load_evaluate_config`).
@@ -14,12 +16,16 @@ A ``mopo train-policy`` run folder as ``policy`` also gives the defaults of ``wo
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+import torch
+
 from envs.task import make_task
 from mopo.backend_comparison import json_safe
+from mopo.behaviour_policy import load_behaviour_policy
 from mopo.dynamics import WorldModelBackend, load_imagination_data
 from mopo.imagination_config import ImaginationConfig
 from mopo.policy_file import check_policy_fits, load_policy
@@ -27,7 +33,7 @@ from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from worldmodel.checkpoint import load_world_model
 from worldmodel.config import ConfigFiles, load_config, replace, to_dict, upgrade
 from worldmodel.errors import ConfigError
-from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
+from worldmodel.io import atomic_write_json, atomic_write_text, provenance, resolve_device, seed_everything
 from worldmodel.ranges import bounded
 
 
@@ -39,8 +45,9 @@ class EvaluateConfig:
     """Top-level aliases :func:`worldmodel.config.load_config` maps to their keys."""
 
     policy: str = ""
-    """A TorchScript policy (``exported/policy.pt``) or a ``mopo train-policy`` run folder (its export is used, and
-    its world model and imagination settings are the defaults of this config)."""
+    """A TorchScript policy (``exported/policy.pt``), a ``mopo train-policy`` run folder (its export is used, and
+    its world model and imagination settings are the defaults of this config), or a collection's rsl-rl PPO
+    checkpoint (``ppo_final.pt``, ``ppo/model_<iteration>.pt``: the behaviour policy; pass ``world_model``)."""
     world_model: str = ""
     """World-model run folder or checkpoint; empty takes the one the policy run was trained in."""
     data_path: str = ""
@@ -55,7 +62,8 @@ class EvaluateConfig:
     device: str = "auto"
     """Device of the policy and the world model (``auto``, ``cpu``, ``cuda[:i]``); the simulator runs on the CPU."""
     out: str = ""
-    """Result JSON; empty writes ``evaluation.json`` in the policy run folder (or beside the policy file)."""
+    """Result JSON; empty writes ``evaluation.json`` in the policy run folder (or beside the policy file). The table
+    goes beside it, with the suffix ``.md``."""
 
 
 def load_evaluate_config(files: ConfigFiles = None, overrides: list[str] | None = None) -> EvaluateConfig:
@@ -69,7 +77,7 @@ def load_evaluate_config(files: ConfigFiles = None, overrides: list[str] | None 
     if policy and (Path(policy) / "run.json").is_file():
         run = json.loads((Path(policy) / "run.json").read_text())
     elif policy and Path(policy).is_file():
-        run = load_policy(policy)[1] or None  # an exported policy.pt carries its run's description
+        run = load_evaluated_policy(policy)[1] or None  # an exported policy.pt carries its run's description
     recorded = None
     if run is not None and "world_model" in run:
         imagination = upgrade(ImaginationConfig, run["config"]["imagination"])  # a run saved before a rename
@@ -94,7 +102,7 @@ def evaluate_policy(config: EvaluateConfig) -> dict[str, Any]:
         )
     seed_everything(config.seed)
     device = resolve_device(config.device)
-    policy, metadata = load_policy(config.policy, device)
+    policy, metadata = load_evaluated_policy(config.policy, device)
     world_model = load_world_model(config.world_model, device)
     check_policy_fits(metadata, make_task(world_model.meta.task), config.policy)
     data = load_imagination_data(world_model, device, config.data_path or None)
@@ -115,5 +123,61 @@ def evaluate_policy(config: EvaluateConfig) -> dict[str, Any]:
     if not config.out:
         out = out / "evaluation.json"
     atomic_write_json(out, report)
+    atomic_write_text(out.with_suffix(".md"), evaluation_table(report))
     report["out"] = str(out)
     return report
+
+
+def load_evaluated_policy(path: str | Path, device: torch.device | str = "cpu") -> tuple[torch.nn.Module, dict]:
+    """The deterministic policy ``mopo evaluate`` runs and its metadata: a ``mopo train-policy`` export (a run folder
+    or its TorchScript ``policy.pt``, :func:`~mopo.policy_file.load_policy`) or any other file as a collection's
+    rsl-rl PPO checkpoint (:func:`~mopo.behaviour_policy.load_behaviour_policy`); each refuses what it cannot read.
+    """
+    path = Path(path)
+    if path.is_file() and not _is_torchscript(path):
+        return load_behaviour_policy(path, device)
+    return load_policy(path, device)
+
+
+def _is_torchscript(path: Path) -> bool:
+    """A TorchScript archive holds its modules' ``code/``; ``torch.save``'s archives (rsl-rl checkpoints) do not."""
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as archive:
+        return any("/code/" in name for name in archive.namelist())
+
+
+def evaluation_table(report: dict[str, Any]) -> str:
+    """The short Markdown table of an evaluation report: imagined and simulated return (with the penalty on the
+    imagined side), their gap, episode lengths, terminations and reward per step, then the data's own continuation
+    of the behaviour policy from the same starts."""
+    setup, imagined, simulated = report["setup"], report["imagined"], report["simulated"]
+    kind = (setup.get("policy_metadata") or {}).get("kind", "policy")
+    penalized = imagined.get("penalized_return_mean")
+    lines = [
+        f"Policy `{setup['policy']}` ({kind}): {setup['num_starts']} held-out starts, "
+        f"{setup['eval']['horizon']} steps, λ = {setup['penalty_lambda']:g}, world model `{setup['world_model']}`.",
+        "",
+        "| side | return | return − λ·u | episode length | terminated | reward per step |",
+        "|---|---|---|---|---|---|",
+        f"| imagined | {_number(imagined['return_mean'])} | {_number(penalized)} | "
+        f"{_number(imagined['episode_length_mean'])} | {_number(imagined['terminated_fraction'])} | "
+        f"{_number(imagined['reward_per_step'])} |",
+        f"| simulated | {_number(simulated['return_mean'])} | | {_number(simulated['episode_length_mean'])} | "
+        f"{_number(simulated['terminated_fraction'])} | {_number(simulated['reward_per_step'])} |",
+        "",
+        f"Gap imagined − simulated: {_number(report['gap']['return'])} "
+        f"(with the penalty {_number(report['gap']['penalized_return'])}).",
+    ]
+    at_starts = (report.get("behaviour") or {}).get("at_starts") or {}
+    if at_starts.get("return_at_starts") is not None:
+        lines.append(
+            f"The data's behaviour policy from these starts: return {_number(at_starts['return_at_starts'])} "
+            f"({at_starts['complete_starts']} of {at_starts['starts']} starts complete)."
+        )
+    return "\n".join([*lines, ""])
+
+
+def _number(value: float | None) -> str:
+    """A table cell: three significant digits, or a dash for a missing (non-finite) value."""
+    return "—" if value is None else f"{value:.3g}"
