@@ -156,6 +156,10 @@ class AnymalTask(Task):
     standing_fraction = 0.02
     tilt_limit = 1.2
     """Radians of base tilt beyond which :meth:`terminated` calls a state terminal (the state-only proxy)."""
+    drawn_context = "the velocity command (drawn at every reset and every 10 s)"
+    drawn_context_terms = ("track_lin_vel_xy_exp", "track_ang_vel_z_exp", "feet_air_time")
+    """The terms that read the command (``feet_air_time`` only whether it asks to move); previous action and air
+    time are derived from the actions and contacts (:meth:`advance_context`)."""
 
     def __init__(self) -> None:
         self.physics = AnymalPhysics(self.action_scale, self.contact_threshold)

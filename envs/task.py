@@ -85,7 +85,8 @@ class Task(ABC):
 
     Class attributes every task sets: ``name``, ``state_dim`` (D), ``action_dim`` (A), ``layout``,
     ``contact_dim`` (C, 0 when absent), ``has_termination``, ``episode_length`` (simulator time-out in steps)
-    and ``dt`` (seconds per step).
+    and ``dt`` (seconds per step); a task whose reward reads a drawn context sets ``drawn_context`` and
+    ``drawn_context_terms``.
     """
 
     name: str
@@ -96,6 +97,12 @@ class Task(ABC):
     has_termination: bool
     episode_length: int
     dt: float
+    drawn_context: str = ""
+    """The part of the task context the task draws at random instead of deriving it from the states, actions and
+    contacts (ANYmal: the velocity command), which a dataset does not record; empty when there is none."""
+    drawn_context_terms: tuple[str, ...] = ()
+    """The reward terms that read ``drawn_context``: they cannot be recomputed from a dataset (``mopo
+    reward-replay``), every other term can."""
 
     @abstractmethod
     def make_env(self, seed: int | None = None) -> gymnasium.Env:

@@ -12,6 +12,8 @@ Examples::
     mopo compare --config configs/ant/compare_quick.yaml seeds=1
     mopo train-policy --config configs/ant/mopo_quick.yaml lambda=1.0
     mopo evaluate policy=runs/mopo/ant_quick
+    mopo evaluate policy=runs/collect/ant/ppo_final.pt world_model=runs/wm/ant_adaptive_quick
+    mopo reward-replay dataset=runs/collect/ant/dataset world_model=runs/wm/ant_adaptive_quick
     mopo sweep --config configs/ant/sweep_quick.yaml lambdas=[0,1,5] seeds=1
     mopo pipeline --config configs/ant/quick.yaml
 
@@ -168,6 +170,17 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_reward_replay(args: argparse.Namespace) -> int:
+    from mopo.reward_replay import ReplayConfig, output_path, replay_rewards
+
+    config = load_config(ReplayConfig, args.config, args.overrides)
+    _outputs(args, out=output_path(config))
+    report = replay_rewards(config)
+    print(Path(report["out"]).with_suffix(".md").read_text())
+    print(json.dumps({"out": report["out"], "data agrees": report["data"]["agrees"]}, indent=2))
+    return 0
+
+
 def _run_sweep(args: argparse.Namespace) -> int:
     from mopo.sweep import load_sweep_config, run_sweep
 
@@ -225,7 +238,14 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
     "calibrate": ("anchor@k thresholds from warm-up runs, written to a frozen-thresholds YAML", _run_calibrate),
     "train-policy": ("MOPO-PPO: rsl-rl PPO in the world model on r - lambda * u", _run_train_policy),
-    "evaluate": ("a policy in MuJoCo and in imagination from the same held-out starts", _run_evaluate),
+    "evaluate": (
+        "a policy (or a collection's PPO checkpoint) in MuJoCo and in imagination from the same held-out starts",
+        _run_evaluate,
+    ),
+    "reward-replay": (
+        "the task reward recomputed from a dataset, and on a world model's predictions, against the recorded one",
+        _run_reward_replay,
+    ),
     "compare": ("world-model variants x seeds: RMSE, compute to the fixed-32 accuracy, figures, verdict", _run_compare),
     "sweep": ("lambda x seed grid of train-policy + evaluate, resumable, with tables and plots", _run_sweep),
     "pipeline": ("collect -> world model -> lambda sweep -> evaluation -> report, resumable", _run_pipeline),

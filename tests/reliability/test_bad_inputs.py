@@ -154,6 +154,13 @@ CASES: dict[str, Case] = {
     "policy_random_bytes": Case(EVALUATE + " policy={root}/random.pt", ("random.pt",)),
     "policy_truncated": Case(EVALUATE + " policy={root}/truncated_policy.pt", ("truncated_policy.pt",)),
     "policy_foreign": Case(EVALUATE + " policy={root}/foreign_policy.pt", ("foreign_policy.pt",)),
+    "policy_not_rsl_rl": Case(EVALUATE + " policy={root}/foreign_dict.pt", ("foreign_dict.pt", "rsl-rl")),
+    # reward replay
+    "replay_nothing": Case("reward-replay out={out}/r.json", ("dataset", "world_model")),
+    "replay_steps_descending": Case("reward-replay dataset={data} steps=[8,1]", ("reward-replay.steps",)),
+    "replay_without_rewards": Case(
+        "reward-replay dataset={data} out={out}/r.json", ("linear", "no rewards"), DatasetError
+    ),
     # sweep, compare, pipeline, eval-wm, film
     "sweep_negative_lambda": Case("sweep world_model={run} sweep_dir={out} lambdas=[-1]", ("lambdas",)),
     "sweep_repeated_lambda": Case("sweep world_model={run} sweep_dir={out} lambdas=[1,1]", ("lambdas",)),
