@@ -249,6 +249,9 @@ def test_reward_terms_sum_to_the_total_and_match_the_simulator(name: str) -> Non
         # The torso displacement over a step is not a function of the state; the trapezoid of qvel[0] measured
         # RMSE ~0.07 m/s on random actions (AntTask docstring). Same bound as tests/envs/test_ant.py.
         assert rmse < 0.12, (term, rmse)
+    # what a dataset cannot replay (mopo reward-replay) is named, and names reward terms
+    assert set(data.task.drawn_context_terms) <= set(terms)
+    assert bool(data.task.drawn_context_terms) == bool(data.task.drawn_context)
 
 
 @parametrize_tasks
