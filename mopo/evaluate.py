@@ -153,31 +153,32 @@ def evaluation_table(report: dict[str, Any]) -> str:
     of the behaviour policy from the same starts."""
     setup, imagined, simulated = report["setup"], report["imagined"], report["simulated"]
     kind = (setup.get("policy_metadata") or {}).get("kind", "policy")
-    penalized = imagined.get("penalized_return_mean")
+    columns = ("return_mean", "penalized_return_mean", "episode_length_mean", "terminated_fraction", "reward_per_step")
+    rows = {
+        side: [values.get(key) for key in columns]
+        for side, values in (("imagined", imagined), ("simulated", simulated))
+    }
     lines = [
         f"Policy `{setup['policy']}` ({kind}): {setup['num_starts']} held-out starts, "
         f"{setup['eval']['horizon']} steps, λ = {setup['penalty_lambda']:g}, world model `{setup['world_model']}`.",
         "",
         "| side | return | return − λ·u | episode length | terminated | reward per step |",
         "|---|---|---|---|---|---|",
-        f"| imagined | {_number(imagined['return_mean'])} | {_number(penalized)} | "
-        f"{_number(imagined['episode_length_mean'])} | {_number(imagined['terminated_fraction'])} | "
-        f"{_number(imagined['reward_per_step'])} |",
-        f"| simulated | {_number(simulated['return_mean'])} | | {_number(simulated['episode_length_mean'])} | "
-        f"{_number(simulated['terminated_fraction'])} | {_number(simulated['reward_per_step'])} |",
+        *[f"| {side} | {' | '.join(table_number(value) for value in values)} |" for side, values in rows.items()],
         "",
-        f"Gap imagined − simulated: {_number(report['gap']['return'])} "
-        f"(with the penalty {_number(report['gap']['penalized_return'])}).",
+        f"Gap imagined − simulated: {table_number(report['gap']['return'])} "
+        f"(with the penalty {table_number(report['gap']['penalized_return'])}).",
     ]
     at_starts = (report.get("behaviour") or {}).get("at_starts") or {}
     if at_starts.get("return_at_starts") is not None:
         lines.append(
-            f"The data's behaviour policy from these starts: return {_number(at_starts['return_at_starts'])} "
+            f"The data's behaviour policy from these starts: return {table_number(at_starts['return_at_starts'])} "
             f"({at_starts['complete_starts']} of {at_starts['starts']} starts complete)."
         )
     return "\n".join([*lines, ""])
 
 
-def _number(value: float | None) -> str:
-    """A table cell: three significant digits, or a dash for a missing (non-finite) value."""
+def table_number(value: float | None) -> str:
+    """A Markdown table cell of a number: three significant digits, or a dash for a missing (non-finite) value (the
+    simulated side has no penalized return)."""
     return "—" if value is None else f"{value:.3g}"

@@ -5,9 +5,11 @@ simulator evaluation → report.
 finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, compared and
 swept cells with their ``cell.json``), an interrupted one continues from its checkpoint. The baseline
 (``world_model_baseline/``) trains on the same data with the same seed, and :mod:`mopo.compare` sets the two
-side by side in ``compare/``. The ``report/`` folder holds what a reader wants: ``report.md`` (the comparison
-with its verdict first, then dataset, world-model accuracy, the sweep table, timings), the plots of every stage
-and the exact configs used (``configs/*.yaml``).
+side by side in ``compare/``. After the sweep, ``diagnostics/`` evaluates the collection's final PPO policy beside
+every offline policy and replays the rewards (:mod:`mopo.diagnostics`, seconds). The ``report/`` folder holds what
+a reader wants: ``report.md`` (the comparison with its verdict first, then dataset, world-model accuracy, the sweep
+table, "Diagnostics: model or optimizer?", timings), the plots of every stage and the exact configs used
+(``configs/*.yaml``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import yaml
 from envs.collect import CollectConfig, collect
 from mopo.cells import CellsConfig
 from mopo.compare import Cell, compare_cells
+from mopo.diagnostics import diagnostics_section, run_diagnostics
 from mopo.mopo_config import MopoConfig
 from mopo.report import comparison_section
 from mopo.sweep import SweepConfig, cell_name, load_sweep_config, run_sweep
@@ -160,6 +163,18 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         )
         timings.record("world_model_eval_s", start)
         sweep, cell, sweep_result = _sweep_stage(config, out, timings, progress)
+        start = time.perf_counter()
+        diagnostics = run_diagnostics(
+            out / "diagnostics",
+            out / "collect" / "ppo_final.pt",
+            dataset_path,
+            out / "world_model",
+            sweep,
+            cell,
+            sweep_result["cells"],
+            sorted({1, 8, 32, config.long_horizon} - {0}),
+        )
+        timings.record("diagnostics_s", start)
         configs = {
             "collect": to_dict(collect_config),
             "world_model": to_dict(wm_config),
@@ -168,7 +183,9 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
             "pipeline": to_dict(config),
         }
         window = (wm_config.data.window, wm_config.data.stride)
-        return write_report(out, configs, dataset_path, window, wm_eval, sweep_result, timings.seconds, comparison)
+        return write_report(
+            out, configs, dataset_path, window, wm_eval, sweep_result, timings.seconds, comparison, diagnostics
+        )
 
 
 def _collect_stage(
@@ -277,9 +294,11 @@ def write_report(
     sweep_result: dict[str, Any],
     timings: dict[str, float],
     comparison: dict[str, Any] | None = None,
+    diagnostics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Gathers tables, plots and configs into ``out/report``; the comparison (:func:`mopo.compare.compare_cells`'s
-    result), when there is one, comes first."""
+    result), when there is one, comes first, the diagnostics (:func:`mopo.diagnostics.run_diagnostics`'s result)
+    after the sweep."""
     folder = out / "report"
     for name, data in configs.items():
         atomic_write_text(folder / "configs" / f"{name}.yaml", yaml.safe_dump(data, sort_keys=False))
@@ -299,6 +318,7 @@ def write_report(
         *_dataset_section(dataset),
         *_world_model_section(run_eval),
         *_sweep_section(sweep_result),
+        *(diagnostics_section(diagnostics) if diagnostics else []),
         *["## Time per stage (when it last ran)", "", "| stage | seconds |", "|---|---|"],
         *[f"| {name.removesuffix('_s')} | {seconds:.0f} |" for name, seconds in timings.items()],
         *["", "## Plots", "", *[f"![{plot.stem}]({plot.name})" for plot in plots], ""],
@@ -307,6 +327,11 @@ def write_report(
     summary = {"report": str(folder / "report.md"), "timings": timings, "dataset": dataset}
     if comparison:
         summary["comparison"] = {"verdict": comparison["verdict"], "summary": comparison["summary"]}
+    if diagnostics:
+        summary["diagnostics"] = {
+            "pairs": diagnostics["pairs"],
+            "data_agrees": diagnostics["reward_replay"]["data"]["agrees"],
+        }
     atomic_write_json(folder / "summary.json", {**summary, "provenance": provenance(configs["pipeline"])})
     return json.loads(json.dumps(summary, default=str))
 

@@ -18,13 +18,14 @@ draws it; the report names it and the terms that read it, and does not compare t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from envs.task import check_dataset_fits, make_task
 from mopo.backend_comparison import json_safe
 from mopo.dynamics import load_imagination_data
+from mopo.evaluate import table_number
 from mopo.replay_data import replay_dataset
 from mopo.replay_model import replay_world_model
 from worldmodel.checkpoint import load_world_model
@@ -44,7 +45,7 @@ class ReplayConfig:
     """Dataset folder (format 2: rewards stored); empty takes the world model's."""
     world_model: str = ""
     """World-model run folder or checkpoint whose open-loop predictions are rewarded too; empty: the data only."""
-    steps: list[int] = field(default_factory=lambda: [1, 8, 32, 160])
+    steps: list[int] = bounded([1, 8, 32, 160], low=1, nonempty=True)
     """Last forecast step of each band (ascending): ``[1, 8, 32, 160]`` pools step 1, 2-8, 9-32 and 33-160."""
     split: Literal["val", "train"] = "val"
     """Segments of the world model's split whose windows are rolled out (held-out validation by default)."""
@@ -61,14 +62,14 @@ class ReplayConfig:
     without one. The tables go beside it, with the suffix ``.md``."""
 
     def __post_init__(self) -> None:
-        check_ranges(self, "reward-replay")
-        if not self.steps or any(step < 1 for step in self.steps) or self.steps != sorted(set(self.steps)):
+        check_ranges(self)
+        if self.steps != sorted(set(self.steps)):
             raise ConfigError(
-                f"reward-replay.steps: expected ascending distinct forecast steps >= 1, got {self.steps}; "
+                f"reward-replay: steps={self.steps} must be distinct forecast steps in ascending order; "
                 "pass e.g. steps=[1,8,32,160]"
             )
         if self.split not in ("val", "train"):
-            raise ConfigError(f"reward-replay.split: expected 'val' or 'train', got {self.split!r}")
+            raise ConfigError(f"reward-replay: split must be 'val' or 'train', got {self.split!r}")
 
 
 def output_path(config: ReplayConfig) -> Path:
@@ -140,14 +141,15 @@ def replay_table(report: dict[str, Any]) -> str:
         lines += [f"Not recorded, drawn as the imagination draws it: {drawn}; the terms that read it are marked.", ""]
     total = data["total"]
     if total["replayable"]:
-        versus = f"row by row: corr {_cell(total['correlation'])}, rel. error {_cell(total['relative_error'])}"
+        correlation, error = table_number(total["correlation"]), table_number(total["relative_error"])
+        versus = f"row by row: corr {correlation}, rel. error {error}"
     else:
         versus = "not compared (reads the drawn context)"
     lines += [
         "| reward | replayed mean | recorded mean | simulator log mean | replayed against the simulator |",
         "|---|---|---|---|---|",
-        f"| total | {_cell(total['replayed_mean'])} | {_cell(total['recorded_mean'])} | "
-        f"{_cell(total['simulator_log_mean'])} | {versus} |",
+        f"| total | {table_number(total['replayed_mean'])} | {table_number(total['recorded_mean'])} | "
+        f"{table_number(total['simulator_log_mean'])} | {versus} |",
     ]
     for name, term in data["terms"].items():
         if not term["replayable"]:
@@ -155,8 +157,9 @@ def replay_table(report: dict[str, Any]) -> str:
         elif term["relative_error_of_mean"] is None:
             versus = "no log of it"
         else:
-            versus = f"mean: rel. error {_cell(term['relative_error_of_mean'])}"
-        lines.append(f"| {name} | {_cell(term['replayed_mean'])} | | {_cell(term['simulator_log_mean'])} | {versus} |")
+            versus = f"mean: rel. error {table_number(term['relative_error_of_mean'])}"
+        means = f"{table_number(term['replayed_mean'])} | | {table_number(term['simulator_log_mean'])}"
+        lines.append(f"| {name} | {means} | {versus} |")
     verdict = {True: "agrees", False: "DISAGREES", None: "nothing to check it against"}[data["agrees"]]
     failed = [name for name, passed in data["checks"].items() if not passed]
     lines += ["", f"The data replay {verdict}" + (f": {', '.join(failed)}." if failed else "."), ""]
@@ -181,20 +184,13 @@ def _model_tables(model: dict[str, Any]) -> list[str]:
     ]
     for name, band in zip(names, bands, strict=True):
         total, recorded = band["total"], band["total_vs_recorded"] or {}
-        lines.append(
-            f"| {name} | {band['samples']} | {_cell(total['predicted_mean'])} | {_cell(total['data_mean'])} | "
-            f"{_cell(total['correlation'])} | {_cell(total['relative_error'])} | "
-            f"{_cell(recorded.get('correlation'))} | {_cell(recorded.get('relative_error'))} |"
-        )
+        values = [total["predicted_mean"], total["data_mean"], total["correlation"], total["relative_error"]]
+        values += [recorded.get("correlation"), recorded.get("relative_error")]
+        lines.append(f"| {name} | {band['samples']} | {' | '.join(table_number(value) for value in values)} |")
     if model["left_out_steps"]:
         lines += ["", f"Left out (no {model['split']} segment is that long): steps {model['left_out_steps']}."]
     lines += ["", f"| term: rel. error against the data replay | {' | '.join(names)} |", "|---|" + "---|" * len(names)]
     for term in bands[0]["terms"]:
-        cells = " | ".join(_cell(band["terms"][term]["relative_error"]) for band in bands)
+        cells = " | ".join(table_number(band["terms"][term]["relative_error"]) for band in bands)
         lines.append(f"| {term} | {cells} |")
     return [*lines, ""]
-
-
-def _cell(value: float | None) -> str:
-    """A table cell: three significant digits, or a dash for a missing value."""
-    return "—" if value is None else f"{value:.3g}"

@@ -77,6 +77,24 @@ def cell_config(base: MopoConfig, sweep: SweepConfig, penalty_lambda: float, see
     return replace(base, imagination={"penalty_lambda": float(penalty_lambda)}, seed=seed, run_dir=run_dir)
 
 
+def final_evaluation_config(
+    config: MopoConfig, sweep: SweepConfig, seed: int, policy: str | Path, out: str | Path
+) -> EvaluateConfig:
+    """The ``mopo evaluate`` config of a cell's final evaluation (its world model and imagination, λ included,
+    ``final_eval_starts`` held-out starts, ``sim_eval_horizon`` steps, the cell's seed) for ``policy``: the cell's
+    run folder, or a yardstick evaluated exactly like it (the behaviour policy, :mod:`mopo.diagnostics`)."""
+    return EvaluateConfig(
+        policy=str(policy),
+        world_model=config.world_model,
+        data_path=config.data_path,
+        imagination=config.imagination,
+        eval=SimEvalConfig(sweep.final_eval_starts, config.sim_eval_horizon, "val", seed),
+        seed=seed,
+        device=config.device,
+        out=str(out),
+    )
+
+
 ProgressCallback = Callable[[dict[str, Any]], None]
 
 
@@ -94,18 +112,8 @@ def run_cell(
     if done.exists():
         return json.loads(done.read_text())
     summary = train_policy(config, progress=progress)
-    evaluation = evaluate_policy(
-        EvaluateConfig(
-            policy=str(run_dir),
-            world_model=config.world_model,
-            data_path=config.data_path,
-            imagination=config.imagination,
-            eval=SimEvalConfig(sweep.final_eval_starts, config.sim_eval_horizon, "val", seed),
-            seed=seed,
-            device=config.device,
-            out=str(run_dir / "final_evaluation.json"),
-        )
-    )
+    final = final_evaluation_config(config, sweep, seed, run_dir, run_dir / "final_evaluation.json")
+    evaluation = evaluate_policy(final)
     record = {
         "penalty_lambda": float(penalty_lambda),
         "seed": seed,

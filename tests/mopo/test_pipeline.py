@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -61,6 +62,19 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
         assert (out / "report" / name).stat().st_size > 0
     for stage in ("collect", "world_model", "baseline_world_model", "sweep", "pipeline"):
         assert (out / "report" / "configs" / f"{stage}.yaml").exists()
+    # The diagnostics: the behaviour policy evaluated as each cell's policy was (same starts, imagination, λ), and
+    # the reward replay, between the sweep and the timings.
+    sections = ("## MOPO-PPO λ sweep", "## Diagnostics: model or optimizer?", "### Reward replay", "## Time per stage")
+    assert [report.index(section) for section in sections] == sorted(report.index(section) for section in sections)
+    for name in ("lambda_0_seed_0", "lambda_1_seed_0"):
+        behaviour = json.loads((out / "diagnostics" / "behaviour" / f"{name}.json").read_text())
+        offline = json.loads((out / "sweep" / "cells" / name / "final_evaluation.json").read_text())
+        assert behaviour["setup"]["policy_metadata"]["kind"] == "behaviour_policy"
+        for key in ("start_rows", "eval", "penalty_lambda", "penalty", "world_model"):
+            assert behaviour["setup"][key] == offline["setup"][key], key
+    diagnostics = json.loads((out / "diagnostics" / "diagnostics.json").read_text())
+    assert [pair["penalty_lambda"] for pair in diagnostics["pairs"]] == [0.0, 1.0]
+    assert diagnostics["reward_replay"]["data_agrees"] is True  # Ant: the total row by row
 
     # A rerun skips every finished stage: no collection, no world-model or policy training.
     def refuse(*args, **kwargs):

@@ -157,7 +157,7 @@ CASES: dict[str, Case] = {
     "policy_not_rsl_rl": Case(EVALUATE + " policy={root}/foreign_dict.pt", ("foreign_dict.pt", "rsl-rl")),
     # reward replay
     "replay_nothing": Case("reward-replay out={out}/r.json", ("dataset", "world_model")),
-    "replay_steps_descending": Case("reward-replay dataset={data} steps=[8,1]", ("reward-replay.steps",)),
+    "replay_steps_descending": Case("reward-replay dataset={data} steps=[8,1]", ("steps", "ascending")),
     "replay_without_rewards": Case(
         "reward-replay dataset={data} out={out}/r.json", ("linear", "no rewards"), DatasetError
     ),

@@ -19,6 +19,7 @@ from mopo.evaluate import EvaluateConfig
 from mopo.film import FilmConfig
 from mopo.mopo_config import MopoConfig
 from mopo.pipeline import PipelineConfig
+from mopo.reward_replay import ReplayConfig
 from mopo.sweep import SweepConfig
 from worldmodel.calibrate import CalibrateConfig
 from worldmodel.config import load_config
@@ -43,6 +44,7 @@ COMMANDS: list[type] = [
     CompareConfig,
     PipelineConfig,
     FilmConfig,
+    ReplayConfig,
 ]
 
 
