@@ -17,6 +17,7 @@ the imagination build their observations with, so ``mopo evaluate`` runs it exac
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +65,8 @@ def load_behaviour_actor(path: str | Path, device: torch.device | str = "cpu") -
     task = make_task(config.task)
     runner = runner_config(config)
     actor_config = runner["actor"]  # class_name is MLPModel: runner_config builds no other actor
-    settings = {key: value for key, value in actor_config.items() if key != "class_name"}
+    # a copy: rsl-rl 5.x pops class_name out of the distribution_cfg it is given
+    settings = copy.deepcopy({key: value for key, value in actor_config.items() if key != "class_name"})
     observation = TensorDict({"policy": torch.zeros(1, task.observation_dim)}, batch_size=[1])
     actor = MLPModel(observation, runner["obs_groups"], "actor", task.action_dim, **settings)
     try:
