@@ -15,7 +15,7 @@ velocity command) is not recorded. It is drawn here as the imagination draws it 
 
 The references:
 
-- the recorded reward (``rewards.f32``), row by row (:class:`~mopo.paired_stats.PairedSums`: correlation, relative
+- the recorded reward (``rewards.f32``), row by row (:class:`~mopo.paired_sums.PairedSums`: correlation, relative
   error, means), for a task whose reward is all replayable;
 - the collection's own log, ``behaviour.jsonl`` beside the dataset (:mod:`envs.collect`): per PPO iteration the mean
   reward per step and, where the simulator reports them (ANYmal), each term's mean. Every iteration logs the same
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from envs.task import Task
-from mopo.paired_stats import PairedSums
+from mopo.paired_sums import PairedSums
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.dataset_format import EndReason
 from worldmodel.metrics import read_jsonl

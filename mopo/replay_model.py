@@ -31,7 +31,7 @@ from envs.task import Task
 from mopo.dynamics import ImaginationData
 from mopo.imagination_config import ImaginationConfig, check_compatible
 from mopo.imagination_step import contacts_from_head
-from mopo.paired_stats import PairedSums
+from mopo.paired_sums import PairedSums
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.data import WindowData
 from worldmodel.errors import ConfigError
