@@ -5,7 +5,7 @@ output folder, whose ``infos["collect_config"]`` is the collection's config, and
 ``ppo/model_<iteration>.pt`` (no infos: the config is then read from the collection's ``dataset/meta.json``, whose
 provenance records it). :func:`load_behaviour_actor` rebuilds the actor exactly as that collection's runner built
 it (rsl-rl's ``MLPModel`` from :func:`envs.ppo.runner_config` of the recorded config) and loads its weights with
-``torch.load(..., weights_only=True)`` (tensors and plain data only, never pickled code).
+:func:`worldmodel.safe_load.load_weights_only` (tensors and plain data only, never pickled code).
 
 :func:`load_behaviour_policy` returns the actor's deterministic form, rsl-rl's ``as_jit`` module (the one an
 exported offline policy is made of, :func:`mopo.policy_file.export_policy`): the empirical observation normalizer
@@ -32,6 +32,7 @@ from envs.task import make_task
 from worldmodel.config import from_dict, upgrade
 from worldmodel.dataset_format import META_FILE, DatasetError, read_meta
 from worldmodel.errors import ConfigError
+from worldmodel.safe_load import load_weights_only
 
 EXPECTED = "pass a mopo collect's ppo_final.pt (or its ppo/model_<iteration>.pt) or a mopo train-policy export"
 """What a refused checkpoint's message tells the user to pass instead."""
@@ -47,18 +48,14 @@ def load_behaviour_actor(path: str | Path, device: torch.device | str = "cpu") -
         block of the runner config).
 
     Raises:
-        ConfigError: One line naming the file, if it cannot be read with ``weights_only=True``, is not an rsl-rl PPO
+        ConfigError: One line naming the file, if it cannot be read weights-only, is not an rsl-rl PPO
             checkpoint (no ``actor_state_dict``), records no collect config and has no collection around it, or
             holds weights that do not fit the actor its collect config describes.
     """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"policy {path} does not exist; {EXPECTED}")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises several types for a file that is not a plain checkpoint
-        message = " ".join(str(error).split())[:160]
-        raise ConfigError(f"policy {path} cannot be read as an rsl-rl checkpoint ({message}); {EXPECTED}") from error
+    checkpoint = load_weights_only(path, "policy", "mopo collect", map_location="cpu")
     if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("actor_state_dict"), dict):
         raise ConfigError(f"policy {path} is not an rsl-rl PPO checkpoint (it holds no actor_state_dict); {EXPECTED}")
     config, source = _collect_config(path, checkpoint.get("infos"))

@@ -169,13 +169,14 @@ def test_a_code_running_file_is_refused_in_one_line_and_runs_nothing(
     assert not marker.exists()
 
 
-def test_a_code_running_file_given_as_the_policy_is_not_torchscript(files: Files, tmp_path: Path, capsys) -> None:
-    """``torch.jit.load`` reads TorchScript archives only (no Python unpickling): a pickle is refused as unreadable."""
+def test_a_code_running_file_given_as_the_policy_is_refused_unrun(files: Files, tmp_path: Path, capsys) -> None:
+    """A file that is not TorchScript is read as a collection's PPO checkpoint (the behaviour policy), weights-only:
+    the pickle is refused as holding code, and nothing of it runs."""
     policy = write_code_running(tmp_path / "policy.pt", tmp_path / "ran")
     argv = ["evaluate", f"policy={policy}", f"world_model={files.ant_wm}", f"out={tmp_path / 'e.json'}"]
     assert main(argv) == 2
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 1 and str(policy) in lines[0] and "cannot be read as TorchScript" in lines[0], lines
+    assert len(lines) == 1 and str(policy) in lines[0] and "holds code or objects" in lines[0], lines
     assert not (tmp_path / "ran").exists()
 
 
