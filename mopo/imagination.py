@@ -19,20 +19,18 @@ and 6 are :mod:`mopo.imagination_step`):
 1. predict: actions (non-finite -> 0, clipped to the task's action box) go z-scored into the model with its
    rollout state; the members' Gaussians (E, N, D) come back.
 2. select: the state the policy observes, per ``config.prediction`` (``random_head``, ``mean``, ``sample``).
-3. guard: a non-finite or out-of-range prediction keeps the state finite and in the data's range, ends the
-   episode (as a time-out that PPO bootstraps, by default) and costs u at the penalty's bound and the data's worst
-   per-step reward, so PPO never sees NaN, Inf or an unbounded reward and never gains by leaving the data.
-4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step, the penalty
-   bounded by ``lambda * max_penalty_ratio`` (``mopo/penalty.py``), the task's reward of a rejected step replaced by
-   the data's worst (``rejected_end=time_out``); contacts are ``sigmoid(mean over members of the contact logits) >
-   0.5``; then the context advances.
-5. terminate: per ``config.termination`` (``task``, ``learned``, ``either``), and a rejected step per
+3. guard: a non-finite or out-of-range prediction is rejected: clamped into the data's range, u at the penalty's
+   bound, the episode ended (by default as a bootstrapped time-out at the data's worst per-step reward), so PPO
+   never sees NaN, Inf or an unbounded reward and never gains by leaving the data.
+4. reward: ``task.reward(s, a, s', context, contacts) - penalty(u)`` with the context before the step
+   (``mopo/penalty.py``); contacts are ``sigmoid(mean over members of the contact logits) > 0.5``; then the context
+   advances.
+5. terminate: per ``config.termination`` (``task``, ``learned``, ``either``), a rejected step per
    ``config.rejected_end``.
-6. truncate: a time-out (``extras["time_outs"]``, PPO bootstraps it) at ``config.episode_length`` steps, or at the
-   first step with ``u > kappa * u_ref`` (``config.truncate_kappa``).
-7. reset: done envs restart at once. Every ended episode is counted under exactly one cause, in this order of
-   precedence: ``nonfinite_terminations``, ``out_of_range_terminations``, ``task_terminations``,
-   ``learned_terminations``, ``uncertainty_time_outs``, ``horizon_time_outs`` (the ``episode_length`` time-out).
+6. truncate: a time-out (PPO bootstraps it) at ``config.episode_length`` steps, or at the first step with
+   ``u > kappa * u_ref`` (``config.truncate_kappa``).
+7. reset: done envs restart at once. Every ended episode counts under exactly one cause, in the order of
+   :data:`~mopo.episodes.END_CAUSES`.
 
 Task context (``Task.initial_context``): per-env quantities the reward and observation need but the state lacks
 (ANYmal: command, previous action, feet air time), drawn from a generator seeded ``seed + CONTEXT_SEED_OFFSET``;
@@ -135,6 +133,7 @@ class ImaginationEnv(VecEnv):
         self.state_guard = StateGuard(self.normalizer, state_bounds, margin, rejected_uncertainty, self.device)
         self.state_low, self.state_high = self.state_guard.state_low, self.state_guard.state_high
         self.reward_floor = rejected_step_floor(config.rejected_end, windows)
+        self._end_rules = (config.termination, config.rejected_end)
 
         self.starts = StartSampler(windows, config.history, config.seed)
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
@@ -188,11 +187,8 @@ class ImaginationEnv(VecEnv):
               reset; ``final_observation`` (N, O) the policy's observation of ``next_state`` with the context
               before any reset (the terminal observation of the envs that ended); ``contacts`` (N, C) the contact
               head's flags (only for a model with one);
-            - ``log``: batch means ``/imagination/raw_reward``, ``penalty``, ``reward``,
-              ``batch_mean_uncertainty_<estimator>`` and ``batch_mean_uncertainty_over_u_ref``; this step's ended
-              episodes by cause (:data:`END_CAUSES`), ``time_outs`` (both kinds) and ``penalty_clipped`` (accepted envs
-              whose u exceeded the penalty's bound), counts; and over the episodes
-              that ended at this step, ``episode_length``, ``episode_raw_return``, ``episode_penalty`` (tensors).
+            - ``log``: :meth:`_log`'s batch means and counts, and ``episode_length``, ``episode_raw_return``,
+              ``episode_penalty`` (tensors) of the episodes that ended at this step.
 
         Raises:
             ValueError: If ``actions`` is not (N, A).
@@ -202,10 +198,8 @@ class ImaginationEnv(VecEnv):
         guarded = self._guard(state, prediction)
         contacts = contacts_from_head(prediction)
         raw_reward, penalty = self._reward(state, action, guarded, contacts)
-        rules = (self.config.termination, self.config.rejected_end)
-        terminated, rejected_time_outs, causes = terminations(prediction, guarded, self.task, *rules)
-        time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated | rejected_time_outs, causes)
-        time_outs = time_outs | rejected_time_outs
+        terminated, rejected_time_outs, causes = terminations(prediction, guarded, self.task, *self._end_rules)
+        time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated, rejected_time_outs, causes)
         self.state = guarded.next_state
         self.rollout.commit(hidden, guarded.fed)
         step_counts = self.episodes.add_step(raw_reward, penalty, causes)
@@ -255,12 +249,16 @@ class ImaginationEnv(VecEnv):
         self.task.advance_context(self.context, action, contacts, self._context_generator)
         return raw_reward, self.penalty(guarded.uncertainty_per_env)
 
-    def _truncate(self, uncertainty: Tensor, ended: Tensor, causes: Tensor) -> tuple[Tensor, Tensor]:
-        """Counts the step and returns the time-outs (N,) bool of the envs not ``ended`` by the guard or a
-        termination, and the causes with their rows filled (step 6)."""
+    def _truncate(
+        self, uncertainty: Tensor, terminated: Tensor, rejected_time_outs: Tensor, causes: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Counts the step and returns every time-out (N,) bool: the rejected steps that end as time-outs and the
+        uncertainty and length time-outs of the envs not ended otherwise; and the causes, rows filled (step 6)."""
         self.episode_length_buf = self.episode_length_buf + 1
         threshold, length = self.penalty.truncation_threshold, self.config.episode_length
-        return truncations(uncertainty, ended, causes, self.episode_length_buf, length, threshold)
+        ended = terminated | rejected_time_outs
+        time_outs, causes = truncations(uncertainty, ended, causes, self.episode_length_buf, length, threshold)
+        return time_outs | rejected_time_outs, causes
 
     def _extras(
         self,
@@ -296,7 +294,10 @@ class ImaginationEnv(VecEnv):
     def _log(
         self, raw_reward: Tensor, penalty: Tensor, uncertainty: Tensor, step_counts: Tensor, time_outs: Tensor
     ) -> dict[str, Tensor]:
-        """Batch means of the step and its ended episodes by cause (module docstring of :meth:`step`)."""
+        """``/imagination/`` batch means of the step (``raw_reward``, ``penalty``, ``reward``,
+        ``batch_mean_uncertainty_<estimator>``, ``batch_mean_uncertainty_over_u_ref``) and counts: the ended
+        episodes by cause (:data:`END_CAUSES`), ``time_outs`` (every kind) and ``penalty_clipped`` (accepted envs
+        whose u exceeded the penalty's bound)."""
         log = {
             f"{LOG_PREFIX}raw_reward": raw_reward.mean(),
             f"{LOG_PREFIX}penalty": penalty.mean(),
