@@ -2,13 +2,17 @@
 
 The conversions are :mod:`worldmodel.interchange` (D4RL-style dict, ``.npz`` / HDF5) and
 :mod:`worldmodel.minari_io` (Minari); this module adds the task: an import needs one for the state layout and
-termination, and it checks that the source's observation is that task's state (same width). For MuJoCo data,
+termination, and it checks that the source's observation is that task's state (same width). An export records the
+dataset's meta (task, dims, layout, contact width) in the file or the Minari dataset, so that its import needs no
+``task=``; a source from elsewhere records none and is read as ``task=`` says (default ``ant27``). For MuJoCo data,
 gymnasium's ``Ant-v5`` with ``include_cfrc_ext_in_observation=False`` observes exactly the ``ant27`` state;
 ``Ant-v5``'s default 105-dim observation is the ``ant`` state; ``HalfCheetah-v5``'s is ``halfcheetah``'s.
+Contacts travel through Minari only (D4RL's dict has no key for them).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -21,12 +25,23 @@ from worldmodel.config import to_dict
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.dataset_format import DatasetError, DatasetMeta
 from worldmodel.errors import ConfigError
-from worldmodel.interchange import from_d4rl, load_d4rl, read_segments, save_d4rl, to_d4rl, write_segments
+from worldmodel.interchange import (
+    META_KEY,
+    from_d4rl,
+    load_d4rl,
+    read_segments,
+    save_d4rl,
+    to_d4rl,
+    write_segments,
+)
 from worldmodel.io import provenance
+from worldmodel.minari_io import META_KEY as MINARI_META_KEY
 from worldmodel.minari_io import read_minari, write_minari
 
 Format = Literal["npz", "hdf5", "minari"]
 _FORMATS = ("npz", "hdf5", "minari")
+DEFAULT_TASK = "ant27"
+"""The task of a source that records none and is imported without ``task=``: the MBPO/MOPO Ant observation."""
 
 
 def _check_format(kind: str, value: str) -> None:
@@ -72,14 +87,16 @@ class ImportConfig:
     """Minari dataset id for ``minari`` (loaded from the local root; never downloaded)."""
     minari_root: str = ""
     """Minari's dataset root folder; empty: ``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
-    task: str = "ant27"
-    """Task whose state the source's observation is (``mopo tasks``); gives the layout and the termination."""
+    task: str = ""
+    """Task whose state the source's observation is (``mopo tasks``); gives the layout and the termination. Empty:
+    the task the source records (written by ``mopo export-dataset``), else ``ant27``. A task given that is not the
+    recorded one is refused."""
     out: str = ""
     """New dataset folder (must not hold a dataset)."""
 
     def __post_init__(self) -> None:
         _check_format("import", self.format)
-        if self.task not in task_names():
+        if self.task and self.task not in task_names():
             raise ConfigError(f"import.task: unknown task {self.task!r}; known tasks are {task_names()}")
         wanted = "minari_id" if self.format == "minari" else "path"
         for name in (wanted, "out"):
@@ -109,6 +126,7 @@ def export_dataset(config: ExportConfig) -> dict[str, Any]:
             env=env,
             observation_space=observation_space,
             action_space=action_space,
+            meta=dataset.meta,
             algorithm_name="mopo collect (rsl-rl PPO, every transition of its training)",
             author="mopo-wm",
             description=f"mopo-wm dataset {dataset.path} (task {dataset.meta.task})",
@@ -127,6 +145,9 @@ def export_dataset(config: ExportConfig) -> dict[str, Any]:
             + ("no rewards key" if "rewards" in missing else "rewards")
             + ("; timeouts marks every non-terminal segment end" if "end_reasons" in missing else "")
         )
+    if dataset.meta.contact_dim and config.format != "minari":
+        lost = f"a D4RL-style file has no contacts: the {dataset.meta.contact_dim} contact flags are left out"
+        note = f"{note}; {lost}" if note else f"{lost} (format=minari keeps them)"
     return {
         "format": config.format,
         "written": written,
@@ -149,46 +170,52 @@ def _minari_spaces(meta: DatasetMeta) -> tuple[Any, Any, Any]:
 
 
 def import_dataset(config: ImportConfig) -> dict[str, Any]:
-    """Reads the source and writes it as a new dataset folder for ``config.task``.
+    """Reads the source and writes it as a new dataset for ``config.task``, or the task the source records.
 
     Returns:
-        The new dataset's ``summary()`` plus ``source`` (what was read) and ``note`` (one line).
+        The new dataset's ``summary()`` plus ``source`` (what was read; ``recorded_task`` is the task the source
+        records, None for one from elsewhere) and ``note`` (one line).
 
     Raises:
-        DatasetError: If the source's observation or action width is not the task's state or action width (one
-            line naming both), or the source is missing or damaged.
+        DatasetError: If the source records another task than ``config.task``, its observation, action or contact
+            width is not the task's (one line naming both), or the source is missing or damaged.
     """
-    task = make_task(config.task)
     if config.format == "minari":
         segments, source = read_minari(config.minari_id, root=config.minari_root or None)
         where = f"Minari dataset {config.minari_id!r}"
+        recorded = _recorded_meta(source.pop(MINARI_META_KEY), f"{where} metadata {MINARI_META_KEY!r}")
         has_rewards = True
     else:
         arrays = load_d4rl(config.path)
         where = config.path
         segments = from_d4rl(arrays, where)
         source = {"path": str(config.path), "keys": sorted(arrays)}
+        raw = arrays.get(META_KEY)
+        recorded = _recorded_meta(None if raw is None else str(raw), f"{where} key {META_KEY!r}")
         has_rewards = "rewards" in arrays
-    widths = (
-        {
-            "observation": (segments[0].states.shape[1], task.state_dim, "state"),
-            "action": (segments[0].actions.shape[1], task.action_dim, "action"),
-        }
-        if segments
-        else {}
-    )
+    source["recorded_task"] = None if recorded is None else recorded.task
+    task = make_task(_task_name(config.task, recorded, where))
+    contacts = segments[0].contacts if segments else None
+    widths = {}
+    if segments:
+        widths["observation"] = (segments[0].states.shape[1], task.state_dim, "state")
+        widths["action"] = (segments[0].actions.shape[1], task.action_dim, "action")
+    if contacts is not None:  # a source without contacts imports without them (a world model then has no contact head)
+        widths["contact"] = (contacts.shape[1], task.contact_dim, "contact")
     for name, (got, expected, ours) in widths.items():
         if got != expected:
+            chosen = "" if config.task else f" (the source records no task; {DEFAULT_TASK} is the default)"
             raise DatasetError(
-                f"{where}: {got}-dim {name}s, but task {task.name!r} has a {expected}-dim {ours} "
-                f"({list(task.layout.as_ranges()) if ours == 'state' else 'actions'}); choose the task whose {ours} "
-                "is the source's " + name
+                f"{where}: {got}-dim {name}s, but task {task.name!r} has a {expected}-dim {ours}"
+                + (f" ({list(task.layout.as_ranges())})" if ours == "state" else "")
+                + f"{chosen}; choose with task= the task whose {ours} is the source's {name}"
             )
     meta = DatasetMeta(
         task=task.name,
         state_dim=task.state_dim,
         action_dim=task.action_dim,
         layout=task.layout.as_ranges(),
+        contact_dim=0 if contacts is None else task.contact_dim,
         has_termination=task.has_termination,
         has_rewards=has_rewards,
         has_end_reasons=True,
@@ -199,6 +226,35 @@ def import_dataset(config: ImportConfig) -> dict[str, Any]:
     note = ""
     if env_id is not None and env_id != getattr(task, "env_id", env_id):
         note = f"the source was collected in {env_id}, task {task.name!r} simulates {task.env_id}"
+    if recorded is not None and recorded.contact_dim and contacts is None:
+        note = f"the source has no contacts (its dataset had {recorded.contact_dim}): the dataset stores none"
     if not has_rewards:
         note = "the source has no rewards: the dataset stores none"
     return {**dataset.summary(), "source": source, "note": note}
+
+
+def _recorded_meta(raw: str | dict[str, Any] | None, where: str) -> DatasetMeta | None:
+    """The meta an export recorded of its dataset: ``raw`` is its JSON text or data, None where none is recorded."""
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except json.JSONDecodeError as error:
+            raise DatasetError(f"{where} is not valid JSON ({error}); the file is damaged: export it again") from error
+    return None if raw is None else DatasetMeta.from_dict(raw, where)
+
+
+def _task_name(given: str, recorded: DatasetMeta | None, where: str) -> str:
+    """The task to import as: the one given, which must be the recorded one where the source records a task."""
+    if recorded is None:
+        return given or DEFAULT_TASK
+    if given and given != recorded.task:
+        raise DatasetError(
+            f"{where} records task {recorded.task!r} (written by mopo export-dataset) but task={given!r} was given; "
+            f"leave task out or give task={recorded.task}"
+        )
+    if recorded.task not in task_names():
+        raise DatasetError(
+            f"{where} records task {recorded.task!r}, which is not installed (known tasks: {task_names()}); "
+            "install the package that registers it"
+        )
+    return recorded.task

@@ -50,12 +50,14 @@ class Segment:
         actions: (L, A) float32; the last row is padding.
         rewards: (L,) float32 (last entry padding), or None where the source has no rewards.
         end_reason: Why the segment ends.
+        contacts: (L, C) float32, or None where the source has none (D4RL-style files never carry them).
     """
 
     states: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray | None
     end_reason: EndReason
+    contacts: np.ndarray | None = None
 
 
 def read_segments(dataset: TrajectoryDataset) -> Iterator[Segment]:
@@ -68,7 +70,8 @@ def read_segments(dataset: TrajectoryDataset) -> Iterator[Segment]:
         else:
             terminal = "terminated" in rows and bool(rows["terminated"][-1])
             reason = EndReason.TERMINATED if terminal else EndReason.TIME_OUT
-        yield Segment(np.asarray(rows["states"]), np.asarray(rows["actions"]), _get(rows, "rewards"), reason)
+        states, actions = np.asarray(rows["states"]), np.asarray(rows["actions"])
+        yield Segment(states, actions, _get(rows, "rewards"), reason, _get(rows, "contacts"))
 
 
 def _get(rows: dict[str, np.ndarray], key: str) -> np.ndarray | None:
@@ -78,8 +81,9 @@ def _get(rows: dict[str, np.ndarray], key: str) -> np.ndarray | None:
 def write_segments(path: str | Path, meta: DatasetMeta, segments: Iterable[Segment]) -> TrajectoryDataset:
     """Writes ``segments`` as a new dataset at ``path`` (refuses an existing one) and opens it.
 
-    ``meta.has_rewards`` must say whether the segments carry rewards; termination flags are written from the end
-    reasons where ``meta.has_termination``; end reasons where ``meta.has_end_reasons``.
+    ``meta.has_rewards`` must say whether the segments carry rewards and ``meta.contact_dim`` how wide their contacts
+    are (0: none); termination flags are written from the end reasons where ``meta.has_termination``; end reasons
+    where ``meta.has_end_reasons``.
 
     Raises:
         DatasetError: On a segment that does not fit ``meta`` (named by its index), or an existing dataset.
@@ -100,6 +104,7 @@ def write_segments(path: str | Path, meta: DatasetMeta, segments: Iterable[Segme
                     segment.states,
                     segment.actions,
                     terminated=flags,
+                    contacts=segment.contacts if meta.contact_dim else None,
                     rewards=segment.rewards if meta.has_rewards else None,
                     end_reason=segment.end_reason if meta.has_end_reasons else None,
                 )

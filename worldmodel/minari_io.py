@@ -3,9 +3,14 @@
 One segment is one Minari episode: ``observations`` (L, D) are the states, ``actions`` (L - 1, A), ``rewards``,
 ``terminations`` and ``truncations`` (L - 1,) with the last termination set for a TERMINATED segment and the last
 truncation for any other end (time-out, cut at the segment cap, end of collection); the exact
-:class:`~worldmodel.dataset.EndReason` rides along as ``infos["end_reason"]`` (L,) uint8 (0 but for the last entry).
-Episodes from elsewhere (e.g. Minari's ``DataCollector``) have no such info, and their reason is read from the
-flags (TERMINATED, else TIME_OUT if truncated, else COLLECTION_END).
+:class:`~worldmodel.dataset.EndReason` rides along as ``infos["end_reason"]`` (L,) uint8 (0 but for the last entry),
+and the contact flags, where the dataset has them, as ``infos["contacts"]`` (L, C) float32. Episodes from elsewhere
+(e.g. Minari's ``DataCollector``) have no such infos: their reason is read from the flags (TERMINATED, else
+TIME_OUT if truncated, else COLLECTION_END), and they have no contacts.
+
+The dataset's own ``meta.json`` (task, dims, state layout, contact width, provenance) rides along in the Minari
+dataset's metadata (``metadata.json``, ``MinariDataset.storage.metadata``) under ``"worldmodel_meta"``, as a
+JSON object; that is how ``mopo import-dataset`` knows the task of a dataset that ``mopo export-dataset`` wrote.
 
 Minari keeps datasets under one root folder, read from ``MINARI_DATASETS_PATH`` when each of its functions runs;
 ``root`` sets that variable for the duration of a call and restores it after.
@@ -14,6 +19,7 @@ Minari keeps datasets under one root folder, read from ``MINARI_DATASETS_PATH`` 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -21,10 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from worldmodel.dataset_format import DatasetError, EndReason
+from worldmodel.dataset_format import DatasetError, DatasetMeta, EndReason
 from worldmodel.interchange import Segment
 
 END_REASON_INFO = "end_reason"
+CONTACTS_INFO = "contacts"
+META_KEY = "worldmodel_meta"
+"""Key of the source dataset's meta in the Minari dataset's metadata (the name D4RL-style files use, unprefixed)."""
 
 
 def _minari() -> Any:
@@ -60,6 +69,7 @@ def write_minari(
     env: Any = None,
     observation_space: Any = None,
     action_space: Any = None,
+    meta: DatasetMeta | None = None,
     **metadata: Any,
 ) -> Any:
     """Creates the Minari dataset ``dataset_id`` with ``minari.create_dataset_from_buffers``; returns it.
@@ -71,6 +81,7 @@ def write_minari(
         env: The gymnasium env (or id, or spec) the data belongs to, recorded as the dataset's env spec; None
             records none, and then ``observation_space`` and ``action_space`` are required.
         observation_space, action_space: gymnasium spaces; default the env's.
+        meta: The source dataset's meta, recorded under :data:`META_KEY`; None records none.
         **metadata: Minari's other metadata arguments (``author``, ``description``, ``algorithm_name``, ...).
 
     Raises:
@@ -80,7 +91,7 @@ def write_minari(
     buffers = [_episode_buffer(index, segment) for index, segment in enumerate(segments)]
     with minari_root(root):
         try:
-            return minari.create_dataset_from_buffers(
+            dataset = minari.create_dataset_from_buffers(
                 dataset_id,
                 buffers,
                 env=env,
@@ -90,6 +101,9 @@ def write_minari(
             )
         except ValueError as error:
             raise DatasetError(f"Minari dataset {dataset_id!r}: {error}") from error
+        if meta is not None:  # through JSON text: provenance may hold values JSON has no type for (paths)
+            dataset.storage.update_metadata({META_KEY: json.loads(json.dumps(meta.to_dict(), default=str))})
+    return dataset
 
 
 def _episode_buffer(index: int, segment: Segment) -> Any:
@@ -106,6 +120,9 @@ def _episode_buffer(index: int, segment: Segment) -> Any:
     reason = np.zeros(steps + 1, dtype=np.uint8)
     reason[-1] = segment.end_reason
     terminal = segment.end_reason == EndReason.TERMINATED
+    infos = {END_REASON_INFO: reason}
+    if segment.contacts is not None:
+        infos[CONTACTS_INFO] = np.asarray(segment.contacts, dtype=np.float32)
     return EpisodeBuffer(
         id=index,
         observations=np.asarray(segment.states, dtype=np.float32),
@@ -113,7 +130,7 @@ def _episode_buffer(index: int, segment: Segment) -> Any:
         rewards=np.asarray(segment.rewards[:-1], dtype=np.float64),
         terminations=last & terminal,
         truncations=last & (not terminal),
-        infos={END_REASON_INFO: reason},
+        infos=infos,
     )
 
 
@@ -122,7 +139,9 @@ def read_minari(dataset_id: str, root: str | Path | None = None) -> tuple[list[S
 
     Returns:
         The episodes as segments, and a description: ``env_id`` (None without an env spec), ``env_kwargs``,
-        ``observation_shape``, ``action_shape``, ``episodes``, ``steps``, ``minari_version``.
+        ``observation_shape``, ``action_shape``, ``episodes``, ``steps``, ``minari_version``, and
+        ``worldmodel_meta``: the recorded meta of the dataset it was exported from (a plain dict; None for a Minari
+        dataset from elsewhere).
 
     Raises:
         DatasetError: If the dataset is not under the root, or its observations or actions are not flat boxes.
@@ -142,6 +161,7 @@ def read_minari(dataset_id: str, root: str | Path | None = None) -> tuple[list[S
             "episodes": dataset.total_episodes,
             "steps": dataset.total_steps,
             "minari_version": dataset.minari_version,
+            META_KEY: dataset.storage.metadata.get(META_KEY),
         }
         for key in ("observation_shape", "action_shape"):
             shape = info[key]
@@ -158,7 +178,8 @@ def _segment(episode: Any) -> Segment:
     states = np.asarray(episode.observations, dtype=np.float32)
     actions = np.asarray(episode.actions, dtype=np.float32)
     terminated, truncated = bool(episode.terminations[-1]), bool(episode.truncations[-1])
-    codes = episode.infos.get(END_REASON_INFO) if isinstance(episode.infos, dict) else None
+    infos = episode.infos if isinstance(episode.infos, dict) else {}
+    codes, contacts = infos.get(END_REASON_INFO), infos.get(CONTACTS_INFO)
     if codes is not None and int(np.asarray(codes)[-1]):
         reason = EndReason(int(np.asarray(codes)[-1]))
     else:
@@ -168,4 +189,5 @@ def _segment(episode: Any) -> Segment:
         np.concatenate([actions, np.zeros_like(actions[:1])]),
         np.append(np.asarray(episode.rewards, dtype=np.float32), np.float32(0)),
         reason,
+        None if contacts is None else np.asarray(contacts, dtype=np.float32),
     )

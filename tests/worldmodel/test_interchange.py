@@ -24,12 +24,13 @@ STATE_DIM, ACTION_DIM = 3, 2
 REASONS = [EndReason.TERMINATED, EndReason.SEGMENT_CAP, EndReason.TIME_OUT, EndReason.COLLECTION_END]
 
 
-def make_meta(rewards: bool = True, end_reasons: bool = True) -> DatasetMeta:
+def make_meta(rewards: bool = True, end_reasons: bool = True, contact_dim: int = 0) -> DatasetMeta:
     return DatasetMeta(
         task="dummy",
         state_dim=STATE_DIM,
         action_dim=ACTION_DIM,
         layout={"position": (0, STATE_DIM)},
+        contact_dim=contact_dim,
         has_termination=True,
         has_rewards=rewards,
         has_end_reasons=end_reasons,
@@ -46,6 +47,7 @@ def write(path: Path, lengths: list[int], meta: DatasetMeta) -> TrajectoryDatase
                 rng.normal(size=(length, STATE_DIM)),
                 rng.normal(size=(length, ACTION_DIM)),
                 terminated=flags,
+                contacts=rng.integers(0, 2, (length, meta.contact_dim)) if meta.contact_dim else None,
                 rewards=rng.normal(size=length) if meta.has_rewards else None,
                 end_reason=reason if meta.has_end_reasons else None,
             )
@@ -53,7 +55,7 @@ def write(path: Path, lengths: list[int], meta: DatasetMeta) -> TrajectoryDatase
 
 
 def assert_same(first: TrajectoryDataset, second: TrajectoryDataset) -> None:
-    for name in ("segment_lengths", "states", "actions", "rewards", "terminated", "segment_end_reasons"):
+    for name in ("segment_lengths", "states", "actions", "rewards", "terminated", "contacts", "segment_end_reasons"):
         np.testing.assert_array_equal(getattr(first, name), getattr(second, name), err_msg=name)
 
 
@@ -121,20 +123,26 @@ def test_bad_d4rl_input_is_named(tmp_path: Path) -> None:
         load_d4rl(tmp_path / "nope.npz")
 
 
-def test_minari_round_trip_keeps_end_reasons(tmp_path: Path) -> None:
+def test_minari_round_trip_keeps_end_reasons_contacts_and_meta(tmp_path: Path) -> None:
     pytest.importorskip("minari")
     gymnasium = pytest.importorskip("gymnasium")
-    from worldmodel.minari_io import read_minari, write_minari
+    from worldmodel.minari_io import META_KEY, read_minari, write_minari
 
-    dataset = write(tmp_path / "d", [3, 2, 4, 5], make_meta())
+    dataset = write(tmp_path / "d", [3, 2, 4, 5], make_meta(contact_dim=2))
     box = gymnasium.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
     actions = gymnasium.spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
     with pytest.warns(UserWarning):  # Minari asks for author, permalink etc.; not needed here
         write_minari(
-            read_segments(dataset), "test/dummy-v0", root=tmp_path / "m", observation_space=box, action_space=actions
+            read_segments(dataset),
+            "test/dummy-v0",
+            root=tmp_path / "m",
+            observation_space=box,
+            action_space=actions,
+            meta=dataset.meta,
         )
     segments, info = read_minari("test/dummy-v0", root=tmp_path / "m")
     assert info["episodes"] == 4 and info["steps"] == dataset.num_transitions and info["env_id"] is None
+    assert DatasetMeta.from_dict(info[META_KEY], "metadata") == dataset.meta
     assert_same(dataset, write_segments(tmp_path / "back", dataset.meta, segments))
     with pytest.raises(DatasetError, match="not found locally"):
         read_minari("test/other-v0", root=tmp_path / "m")
