@@ -5,10 +5,11 @@ The file is YAML, one entry per estimator (``ensemble``, ``mc_dropout_p0.8``, ..
 how they were measured (runs, versions). ``mopo calibrate`` writes it; a ``train-wm`` config refers to it with
 ``truncation.threshold_file`` and ``truncation.anchor``.
 
-A threshold is an absolute level of one model's uncertainty on one task's state layout, so
+A threshold is an absolute level of one model's uncertainty on one kind of data of one task's state layout, so
 :func:`lookup_threshold` given the training dataset refuses an entry from another task or layout, and warns
-(:class:`ThresholdSourceWarning`) when only the dataset differs, or when an entry written before sources were
-recorded cannot be checked.
+(:class:`ThresholdSourceWarning`) when the data differ in kind (:mod:`worldmodel.dataset_kind`: collection config,
+size, state statistics), or when an entry whose source or kind is not recorded cannot be checked. Another dataset
+of the same kind (the same collection config run again, a row longer on another CPU) uses the thresholds silently.
 """
 
 from __future__ import annotations
@@ -23,12 +24,14 @@ import numpy as np
 import yaml
 
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_kind import check_kind, dataset_kind, kind_differences
 from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_text
 from worldmodel.model import ModelConfig
 
 SOURCE_KEYS = ("task", "state_dim", "state_layout", "dataset", "dataset_rows", "dataset_id")
-"""What an entry's ``source`` records of the data it was calibrated on."""
+"""What an entry's ``source`` records of the data it was calibrated on; entries written since kinds were also have
+``kind`` (:func:`worldmodel.dataset_kind.dataset_kind`)."""
 _ID_SAMPLE_ROWS = 256
 """State rows hashed at each end of a dataset: a constant-cost look at the values beside the meta."""
 _SHOWN_DIFFERENCES = 4
@@ -37,7 +40,8 @@ _ID_META_KEYS = ("task", "state_dim", "action_dim", "layout", "contact_dim", "ha
 
 
 class ThresholdSourceWarning(UserWarning):
-    """Thresholds calibrated on another dataset of the same task and layout, or whose source is not recorded."""
+    """Thresholds calibrated on another kind of data of the same task and layout, or whose source or kind is not
+    recorded."""
 
 
 class _Dumper(yaml.SafeDumper):
@@ -77,7 +81,7 @@ def dataset_id(dataset: TrajectoryDataset) -> str:
 
 
 def dataset_source(dataset: TrajectoryDataset) -> dict[str, Any]:
-    """The ``source`` a thresholds entry records: task, state layout and dataset (path, rows, content id)."""
+    """The ``source`` a thresholds entry records: task, state layout, dataset (path, rows, content id) and its kind."""
     meta = dataset.meta
     return {
         "task": meta.task,
@@ -86,6 +90,7 @@ def dataset_source(dataset: TrajectoryDataset) -> dict[str, Any]:
         "dataset": str(dataset.path),
         "dataset_rows": dataset.num_rows,
         "dataset_id": dataset_id(dataset),
+        "kind": dataset_kind(dataset),
     }
 
 
@@ -100,6 +105,8 @@ def write_thresholds(path: str | Path, estimator: str, entry: dict[str, Any]) ->
         "# uncertainty at forecast step k, averaged over the runs listed.\n"
         "# source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm\n"
         "# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.\n"
+        "# kind: its collection config (less where and how it ran), transitions and per-dim state mean and std;\n"
+        "# train-wm warns when its dataset is another kind of data (worldmodel/dataset_kind.py).\n"
     )
     text = yaml.dump(table, Dumper=_Dumper, sort_keys=False, allow_unicode=True)
     atomic_write_text(path, header + text)
@@ -154,10 +161,11 @@ def lookup_threshold(path: str | Path, estimator: str, anchor: int, dataset_path
 
 
 def check_source(path: str | Path, estimator: str, entry: dict[str, Any], dataset: TrajectoryDataset) -> None:
-    """Checks that a thresholds entry was calibrated on ``dataset``'s task and state layout.
+    """Checks that a thresholds entry was calibrated on ``dataset``'s task and state layout, and kind of data.
 
-    Warns (one :class:`ThresholdSourceWarning` per call) when the task and layout match but the dataset content does
-    not, or when the entry records no source (files written before sources were recorded).
+    Warns (one :class:`ThresholdSourceWarning` per call) when the task and layout match but the data differ in kind
+    (:func:`~worldmodel.dataset_kind.kind_differences`), when the entry records no source (files written before
+    sources were recorded), or when it records no kind and the content id differs (files written before kinds were).
 
     Raises:
         ConfigError: If the task or the state layout differ, or the recorded source is malformed.
@@ -180,9 +188,10 @@ def check_source(path: str | Path, estimator: str, entry: dict[str, Any], datase
         return
     missing = [key for key in SOURCE_KEYS if not isinstance(source, dict) or key not in source]
     if missing or not isinstance(source["state_layout"], dict):
+        got = f"missing {missing}" if missing else f"state_layout {source['state_layout']!r}"
         raise ConfigError(
             f"{where}: source should hold {list(SOURCE_KEYS)} with state_layout a mapping name: [start, stop], "
-            f"got {source!r}; {redo}"
+            f"got {got}; {redo}"
         )
     if source["task"] != actual["task"]:
         raise ConfigError(
@@ -195,11 +204,29 @@ def check_source(path: str | Path, estimator: str, entry: dict[str, Any], datase
             f"{where} was calibrated on another state layout of task {actual['task']!r} than {dataset.path} "
             f"(file vs dataset: {difference}); {redo}"
         )
-    if source["dataset_id"] != actual["dataset_id"]:
+    if source["dataset_id"] == actual["dataset_id"]:
+        return
+    calibrated = (
+        f"{where} was calibrated on {source['dataset']} ({source['dataset_rows']} rows, id {source['dataset_id']})"
+    )
+    training = f"training uses {dataset.path} ({actual['dataset_rows']} rows, id {actual['dataset_id']})"
+    if "kind" not in source:
         warnings.warn(
-            f"{where} was calibrated on {source['dataset']} ({source['dataset_rows']} rows, id "
-            f"{source['dataset_id']}) but training uses {dataset.path} ({actual['dataset_rows']} rows, id "
-            f"{actual['dataset_id']}), same task and layout; if the data differ in kind, {redo}",
+            f"{calibrated} but {training}, same task and layout; the entry records no kind of data to compare "
+            f"(written before kinds were); if the data differ in kind, {redo}",
+            ThresholdSourceWarning,
+            stacklevel=3,
+        )
+        return
+    problem = check_kind(source["kind"], int(source["state_dim"]))
+    if problem:
+        raise ConfigError(f"{where}: source.{problem}; {redo}")
+    names = [dataset.meta.state_dim_name(dim) for dim in range(dataset.meta.state_dim)]
+    differences = kind_differences(source["kind"], actual["kind"], names)
+    if differences:
+        warnings.warn(
+            f"{calibrated} but {training}, another kind of data of the same task and layout: "
+            f"{'; '.join(differences)}; {redo}",
             ThresholdSourceWarning,
             stacklevel=3,
         )

@@ -3,6 +3,8 @@
 # uncertainty at forecast step k, averaged over the runs listed.
 # source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
 # refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
+# kind: its collection config (less where and how it ran), transitions and per-dim state mean and std;
+# train-wm warns when its dataset is another kind of data (worldmodel/dataset_kind.py).
 ensemble:
   thresholds:
     anchor@2: 0.006133776953599106
@@ -22,6 +24,40 @@ ensemble:
     dataset: runs/collect/ant27_quick/dataset
     dataset_rows: 102717
     dataset_id: 5a64b3b32c056245
+    kind:
+      collection:
+        task: ant27
+        num_envs: 16
+        iterations: 100
+        num_steps_per_env: 64
+        max_segment_length: 1000
+        init_at_random_ep_len: false
+        ppo:
+          num_learning_epochs: 5
+          num_mini_batches: 4
+          clip_param: 0.2
+          gamma: 0.99
+          lam: 0.95
+          value_loss_coef: 1.0
+          entropy_coef: 0.0
+          learning_rate: 0.0003
+          max_grad_norm: 1.0
+          learning_rate_schedule: adaptive
+          desired_kl: 0.01
+          use_clipped_value_loss: true
+        actor:
+          hidden_dims: [256, 256, 128]
+          activation: elu
+          obs_normalization: true
+          init_std: 0.5
+          std_type: scalar
+        critic:
+          hidden_dims: [256, 256, 128]
+          activation: elu
+          obs_normalization: true
+      transitions: 102400
+      state_mean: null
+      state_std: null
   per_run:
   - anchor@2: 0.005876974231796339
     anchor@4: 0.008192798763047904

@@ -3,6 +3,8 @@
 # uncertainty at forecast step k, averaged over the runs listed.
 # source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
 # refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
+# kind: its collection config (less where and how it ran), transitions and per-dim state mean and std;
+# train-wm warns when its dataset is another kind of data (worldmodel/dataset_kind.py).
 ensemble:
   thresholds:
     anchor@2: 0.021173029749964673
@@ -22,6 +24,40 @@ ensemble:
     dataset: runs/collect/anymal_quick/dataset
     dataset_rows: 101993
     dataset_id: c809c93b8636ca29
+    kind:
+      collection:
+        task: anymal
+        num_envs: 64
+        iterations: 66
+        num_steps_per_env: 24
+        max_segment_length: 200
+        init_at_random_ep_len: false
+        ppo:
+          num_learning_epochs: 5
+          num_mini_batches: 4
+          clip_param: 0.2
+          gamma: 0.99
+          lam: 0.95
+          value_loss_coef: 1.0
+          entropy_coef: 0.005
+          learning_rate: 0.001
+          max_grad_norm: 1.0
+          learning_rate_schedule: adaptive
+          desired_kl: 0.01
+          use_clipped_value_loss: true
+        actor:
+          hidden_dims: [128, 128, 128]
+          activation: elu
+          obs_normalization: true
+          init_std: 0.5
+          std_type: scalar
+        critic:
+          hidden_dims: [128, 128, 128]
+          activation: elu
+          obs_normalization: true
+      transitions: 101376
+      state_mean: null
+      state_std: null
   per_run:
   - anchor@2: 0.020661776536144316
     anchor@4: 0.033544650534167886

@@ -1,8 +1,13 @@
-"""Frozen thresholds know their source: calibrate records it, training checks it against its dataset."""
+"""Frozen thresholds know their source: calibrate records it, training checks it against its dataset.
+
+Another task or layout is refused; another kind of data (collection config, size, state statistics) warns once;
+another dataset of the same kind (a row longer, as the same collection on another CPU) trains silently.
+"""
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -14,9 +19,10 @@ import yaml
 from tests.worldmodel.test_trainer import TINY, tiny_config, write_linear_dataset
 from worldmodel.calibrate import CalibrateConfig, calibrate
 from worldmodel.dataset import TrajectoryDataset
+from worldmodel.dataset_kind import RUN_KEYS, dataset_kind
 from worldmodel.dataset_writer import DatasetWriter
 from worldmodel.errors import ConfigError
-from worldmodel.thresholds import ThresholdSourceWarning, dataset_id, lookup_threshold
+from worldmodel.thresholds import ThresholdSourceWarning, dataset_id, lookup_threshold, read_thresholds
 from worldmodel.trainer import Trainer
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -60,6 +66,19 @@ def edit_meta(dataset: Path, **fields: object) -> None:
     meta_file.write_text(json.dumps({**json.loads(meta_file.read_text()), **fields}))
 
 
+def rewrite(source: Path, path: Path, extra_row: bool = False, scale: float = 1.0) -> Path:
+    """``source`` written again with the same meta: its last segment one row longer (the last state repeated, as
+    one episode ending a step later), or every state times ``scale``."""
+    dataset = TrajectoryDataset.open(source)
+    with DatasetWriter(path, dataset.meta) as writer:
+        for i in range(dataset.num_segments):
+            rows = {name: np.array(column) for name, column in dataset.segment(i).items()}
+            if extra_row and i == dataset.num_segments - 1:
+                rows = {name: np.concatenate([column, column[-1:]]) for name, column in rows.items()}
+            writer.append_segment(scale * rows["states"], rows["actions"], terminated=rows["terminated"])
+    return path
+
+
 def test_calibrate_records_task_layout_and_dataset(data: Path, thresholds: Path) -> None:
     source = yaml.safe_load(thresholds.read_text())["ensemble"]["source"]
     assert source == {
@@ -69,7 +88,11 @@ def test_calibrate_records_task_layout_and_dataset(data: Path, thresholds: Path)
         "dataset": str(data),
         "dataset_rows": SEGMENTS * 128,
         "dataset_id": dataset_id(TrajectoryDataset.open(data)),
+        "kind": dataset_kind(TrajectoryDataset.open(data)),
     }
+    kind = source["kind"]
+    assert kind["collection"] == {"system": "linear"} and kind["transitions"] == SEGMENTS * 127
+    assert len(kind["state_mean"]) == len(kind["state_std"]) == 4
     assert "position: [0, 2]" in thresholds.read_text()  # spans stay one line each: the file is read by people
 
 
@@ -91,15 +114,54 @@ def test_same_dataset_trains_without_warning(data: Path, thresholds: Path, tmp_p
     assert trainer.schedule.config.threshold == lookup_threshold(thresholds, "ensemble", 2)
 
 
-def test_other_dataset_of_the_task_warns_once(data: Path, thresholds: Path, tmp_path: Path) -> None:
-    other = write_linear_dataset(tmp_path / "other", segments=SEGMENTS, seed=1)
+def test_same_kind_one_row_longer_trains_without_warning(data: Path, thresholds: Path, tmp_path: Path) -> None:
+    longer = rewrite(data, tmp_path / "longer", extra_row=True)
+    assert dataset_id(TrajectoryDataset.open(longer)) != dataset_id(TrajectoryDataset.open(data))
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        adaptive_trainer(longer, thresholds, tmp_path / "run")
+    assert source_warnings(record) == []
+
+
+@pytest.mark.parametrize(
+    ("change", "phrase"),
+    [
+        ("collection", r"collection config system linear vs pendulum"),
+        ("size", rf"transitions {SEGMENTS * 127} vs {2 * SEGMENTS * 127}"),
+        ("statistics", r"state mean and std differ by 0.67 std \(root mean square over dims; at most 0.2\)"),
+    ],
+)
+def test_other_kind_of_data_warns_once(data: Path, thresholds: Path, tmp_path: Path, change: str, phrase: str) -> None:
+    other = tmp_path / "other"
+    if change == "collection":  # one row longer, or the content id would say it is the calibration data
+        rewrite(data, other, extra_row=True)
+        edit_meta(other, provenance={"config": {"system": "pendulum"}})
+    elif change == "size":
+        write_linear_dataset(other, segments=2 * SEGMENTS)
+    else:  # every state tripled: each dim's std differs by 2/3 of the larger one
+        rewrite(data, other, scale=3.0)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")  # count every call, not Python's once-per-location display
         trainer = adaptive_trainer(other, thresholds, tmp_path / "run")
     messages = source_warnings(record)
-    assert len(messages) == 1
-    assert str(data) in messages[0] and str(other) in messages[0]
+    assert len(messages) == 1 and "another kind of data" in messages[0]
+    assert str(data) in messages[0] and str(other) in messages[0] and "mopo calibrate" in messages[0]
+    assert re.search(phrase, messages[0]), messages[0]
     assert trainer.schedule.config.threshold == lookup_threshold(thresholds, "ensemble", 2)
+
+
+def test_entries_without_kind_warn_on_another_dataset(data: Path, thresholds: Path, tmp_path: Path) -> None:
+    # Files written before kinds were recorded fall back to the content id: silent on the same data only.
+    table = read_thresholds(thresholds)
+    del table["ensemble"]["source"]["kind"]
+    old = tmp_path / "thresholds.yaml"
+    old.write_text(yaml.safe_dump(table))
+    for dataset, expected in ((data, 0), (rewrite(data, tmp_path / "longer", extra_row=True), 1)):
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            lookup_threshold(old, "ensemble", 2, dataset)
+        messages = source_warnings(record)
+        assert len(messages) == expected and all("records no kind" in message for message in messages)
 
 
 def test_other_task_is_refused_naming_both(data: Path, thresholds: Path, tmp_path: Path) -> None:
@@ -121,12 +183,26 @@ def test_other_layout_is_refused_naming_the_difference(data: Path, thresholds: P
 
 
 def test_committed_files_know_their_task(data: Path) -> None:
-    # The shipped quick thresholds record the task they were calibrated on, so the linear test task is refused.
-    for task in ("ant", "anymal"):
-        path = CONFIGS / task / "thresholds_quick.yaml"
-        assert yaml.safe_load(path.read_text())["ensemble"]["source"]["task"] == task
+    # The shipped thresholds record the task they were calibrated on, so the linear test task is refused.
+    for path in CONFIGS.glob("*/thresholds*.yaml"):
+        task = yaml.safe_load(path.read_text())["ensemble"]["source"]["task"]
+        assert task == path.parent.name
         with pytest.raises(ConfigError, match=f"calibrated on task '{task}'"):
             lookup_threshold(path, "ensemble", 2, data)
+
+
+@pytest.mark.parametrize("robot", ["ant", "ant27", "anymal"])
+def test_committed_quick_kinds_are_what_the_quick_collection_makes(robot: str) -> None:
+    # A new user's `mopo collect --config configs/<robot>/collect.yaml` is the kind the quick thresholds record, so
+    # its quick runs use them without a warning whatever rows its CPU gives.
+    from envs.collect import CollectConfig
+    from worldmodel.config import load_config, to_dict
+
+    collect = load_config(CollectConfig, CONFIGS / robot / "collect.yaml", [])
+    kind = yaml.safe_load((CONFIGS / robot / "thresholds_quick.yaml").read_text())["ensemble"]["source"]["kind"]
+    assert kind["collection"] == {k: v for k, v in to_dict(collect).items() if k not in RUN_KEYS}
+    assert kind["transitions"] == collect.total_transitions
+    assert set(RUN_KEYS) < set(to_dict(collect))  # the run-only keys are the collection config's fields
 
 
 def test_entries_without_source_still_work_with_one_warning(data: Path, tmp_path: Path) -> None:
@@ -145,9 +221,18 @@ def test_entries_without_source_still_work_with_one_warning(data: Path, tmp_path
 
 
 def test_malformed_source_is_refused(data: Path, thresholds: Path, tmp_path: Path) -> None:
-    table = yaml.safe_load(thresholds.read_text())
-    del table["ensemble"]["source"]["dataset_id"]
-    broken = tmp_path / "thresholds.yaml"
-    broken.write_text(yaml.safe_dump(table))
-    with pytest.raises(ConfigError, match="source should hold"):
-        lookup_threshold(broken, "ensemble", 2, data)
+    other = rewrite(data, tmp_path / "longer", extra_row=True)  # the kind is read only for another dataset
+    for change, message in (
+        ("dataset_id", r"source should hold.*missing \['dataset_id'\]"),
+        ("kind", "kind.state_std"),
+    ):
+        table = yaml.safe_load(thresholds.read_text())
+        if change == "kind":
+            table["ensemble"]["source"]["kind"]["state_std"] = [1.0]
+        else:
+            del table["ensemble"]["source"]["dataset_id"]
+        broken = tmp_path / "thresholds.yaml"
+        broken.write_text(yaml.safe_dump(table))
+        with pytest.raises(ConfigError, match=message) as error:
+            lookup_threshold(broken, "ensemble", 2, other)
+        assert "\n" not in str(error.value)
