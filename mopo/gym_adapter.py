@@ -34,6 +34,14 @@ checks this side by side against a real ``SyncVectorEnv``):
   last state with the task context from before the reset (ANYmal's command and previous action included).
 - gymnasium's vector ``RecordEpisodeStatistics`` puts ``episode`` (``r``, ``l``, ``t``) and ``_episode`` at the
   top level of the infos in every mode, as over ``SyncVectorEnv``.
+- ``record_episode_statistics=True`` gives instead what ``SyncVectorEnv`` gives over sub-envs each wrapped in
+  gymnasium's (per-env) ``RecordEpisodeStatistics``, the layout CleanRL's gymnasium-1.x scripts read: at the step
+  where envs finish, ``episode`` = ``{"r": (N,) float64 return, "l": (N,) int64 length, "t": (N,) float64 seconds
+  since the episode began (rounded to 6 places)}``, each with its ``_r`` / ``_l`` / ``_t`` mask, and ``_episode``
+  (N,) bool, zero and ``False`` for the envs that run on. In ``SAME_STEP`` they are inside ``final_info`` (the
+  finished envs' step infos), in ``NEXT_STEP`` and ``DISABLED`` at the top level. A partial reset restarts only
+  the masked envs' statistics, and a ``NEXT_STEP`` restart step counts in no episode, as the per-env wrapper.
+  Over the top-level statistics, gymnasium's vector wrapper refuses to record its own (``episode`` is taken).
 
 :class:`ImaginationSingleEnv` is a ``gymnasium.Env`` over a one-env imagination (for single-env tools and
 ``gymnasium.utils.env_checker.check_env``; gymnasium 1.4 has no checker for vector envs): the terminal observation
@@ -45,6 +53,7 @@ runs on the imagination's device.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import gymnasium
@@ -89,18 +98,54 @@ def object_rows(rows: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+class EpisodeStatistics:
+    """Per-env return, length and start time of the running episodes, as gymnasium's per-env
+    ``RecordEpisodeStatistics`` keeps them for each sub-env of a ``SyncVectorEnv``.
+
+    Args:
+        num_envs: N.
+    """
+
+    def __init__(self, num_envs: int) -> None:
+        self.returns = np.zeros(num_envs, dtype=np.float64)
+        self.lengths = np.zeros(num_envs, dtype=np.int64)
+        self.starts = np.full(num_envs, time.perf_counter())
+
+    def restart(self, mask: np.ndarray) -> None:
+        """The envs in ``mask`` (N,) begin an episode (the wrapper's ``reset``)."""
+        self.returns[mask], self.lengths[mask], self.starts[mask] = 0.0, 0, time.perf_counter()
+
+    def step(self, rewards: np.ndarray, counted: np.ndarray, done: np.ndarray) -> dict[str, np.ndarray]:
+        """Adds the step of the envs in ``counted`` (N,); returns the masked ``r``, ``l``, ``t`` of those in ``done``
+        (N,) and restarts them (empty when none is done). ``rewards``: (N,) float64."""
+        self.returns[counted] += rewards[counted]
+        self.lengths[counted] += 1
+        now = time.perf_counter()
+        finished = masked_infos({"r": self.returns, "l": self.lengths, "t": np.round(now - self.starts, 6)}, done)
+        self.restart(done)
+        return finished
+
+
 class ImaginationVectorEnv(VectorEnv):
     """``gymnasium.vector.VectorEnv`` over the N envs of an :class:`ImaginationEnv` (module docstring).
 
     Args:
         env: The imagined environment; its config's ``num_envs`` is this vector env's.
         autoreset_mode: An ``AutoresetMode`` or its value (``"NextStep"``, ``"SameStep"``, ``"Disabled"``).
+        record_episode_statistics: Return each finished episode's ``episode`` statistics (``r``, ``l``, ``t``) and
+            the ``_episode`` mask where per-env ``RecordEpisodeStatistics`` wrappers under a ``SyncVectorEnv``
+            return them (module docstring): inside ``final_info`` in ``SAME_STEP``, as CleanRL reads them.
 
     Raises:
         ValueError: For an unknown ``autoreset_mode``.
     """
 
-    def __init__(self, env: ImaginationEnv, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP) -> None:
+    def __init__(
+        self,
+        env: ImaginationEnv,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        record_episode_statistics: bool = False,
+    ) -> None:
         try:
             autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
@@ -122,6 +167,7 @@ class ImaginationVectorEnv(VectorEnv):
         a reset_mask). Always False in SAME_STEP."""
         self._observations = self._numpy(env.get_observations()["policy"])
         """The last returned observations (N, O): a partial reset returns them for the envs it leaves alone."""
+        self._statistics = EpisodeStatistics(self.num_envs) if record_episode_statistics else None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -154,6 +200,8 @@ class ImaginationVectorEnv(VectorEnv):
             self.env.reset(torch.from_numpy(np.flatnonzero(mask)).to(self.env.device))
         self._finished[mask] = False
         self._observations[mask] = self._numpy(self.env.get_observations()["policy"])[mask]
+        if self._statistics is not None:
+            self._statistics.restart(mask)
         return self._observations.copy(), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -194,6 +242,12 @@ class ImaginationVectorEnv(VectorEnv):
             else:
                 observations[done] = final[done]
         infos.update(masked_infos(step_info, reported))
+        if self._statistics is not None:
+            self._statistics.restart(restart)  # a NEXT_STEP restart is the sub-env's reset: in no episode
+            episode = self._statistics.step(rewards, ~restart, done)
+            if episode:
+                inside = infos["final_info"] if mode == AutoresetMode.SAME_STEP else infos
+                inside.update(episode=episode, _episode=done.copy())
         self._finished = done if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, dtype=bool)
         self._observations = observations
         return observations.copy(), rewards, terminations, truncations, infos

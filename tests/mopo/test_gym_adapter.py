@@ -82,6 +82,44 @@ def test_gymnasium_vector_wrappers_run(make_env, world_model) -> None:
     assert episodes >= 4
 
 
+def test_cleanrl_rollout_loop_logs_the_episode_returns(make_env, world_model) -> None:
+    """CleanRL's gymnasium-1.x PPO reads the per-env ``RecordEpisodeStatistics`` of a ``SAME_STEP``
+    ``SyncVectorEnv``; its rollout loop's reading of ``infos``, copied below, runs on the view with
+    ``record_episode_statistics=True``, and logs each finished episode's return: the sum of the rewards the view
+    returned for that episode."""
+    config = dict(model=world_model, num_envs=4, episode_length=3)
+    envs = ImaginationVectorEnv(make_env(**config), AutoresetMode.SAME_STEP, record_episode_statistics=True)
+    envs.reset(seed=1)
+    envs.action_space.seed(0)
+    returns, lengths = np.zeros(4), np.zeros(4, dtype=int)
+    expected, logged = [], []
+    for _ in range(8):
+        # From vwxyzjn/cleanrl, cleanrl/ppo_continuous_action.py (rollout loop; print and writer.add_scalar become
+        # logged.append, the lines that feed the rollout buffers are left out, and the noqa keep its lines as written).
+        next_obs, reward, terminations, truncations, infos = envs.step(envs.action_space.sample())  # noqa: RUF059
+        if "final_info" in infos:
+            episodes_over = np.nonzero(infos["final_info"]["_episode"])[0]
+            episodic_returns = infos["final_info"]["episode"]["r"][episodes_over]
+            episodic_lengths = infos["final_info"]["episode"]["l"][episodes_over]
+            for episodic_return, episodic_length in zip(episodic_returns, episodic_lengths):  # noqa: B905
+                logged.append((episodic_return, episodic_length))
+        # End of the copied lines. SAME_STEP: every step's reward belongs to the episode running in that env.
+        returns, lengths = returns + reward, lengths + 1
+        done = terminations | truncations
+        expected += list(zip(returns[done], lengths[done], strict=True))
+        returns[done], lengths[done] = 0.0, 0
+    assert len(logged) >= 8 and logged == expected  # exact: the same float64 sums, in the same order
+    # Without the option the statistics can only be recorded at the top level, and the loop fails at an episode end.
+    plain = ImaginationVectorEnv(make_env(**config), AutoresetMode.SAME_STEP)
+    plain.reset(seed=1)
+    for _ in range(3):  # an episode ends within the episode length
+        *_, infos = plain.step(plain.action_space.sample())
+        if "final_info" in infos:
+            break
+    with pytest.raises(KeyError, match="_episode"):
+        infos["final_info"]["_episode"]
+
+
 def test_single_env_view_passes_check_env(make_env, identity_world_model) -> None:
     env = ImaginationSingleEnv(make_env(model=identity_world_model, num_envs=1))
     assert np.isfinite(env.observation_space.low).all()

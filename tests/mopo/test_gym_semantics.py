@@ -6,7 +6,8 @@ terminations, no range exits) with episode length 3, so the episode structure is
 A partial reset after the first step staggers the episodes (envs 0 and 1 restart, 2 and 3 run on), so that each
 step where episodes end has finished and running envs at once. At every step both must return the same info keys,
 the same masks, the same dtypes and shapes and the same layout of ``final_obs`` / ``final_info``, under gymnasium's
-vector ``RecordEpisodeStatistics``.
+vector ``RecordEpisodeStatistics``, and, with ``record_episode_statistics=True``, under gymnasium's per-env
+``RecordEpisodeStatistics`` around each of the reference's sub-envs.
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
+from gymnasium.wrappers import RecordEpisodeStatistics as PerEnvStatistics
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
 from mopo.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
@@ -40,12 +43,18 @@ def layout(value: Any) -> Any:
     return type(value)
 
 
-def pair(make_env, model, mode: AutoresetMode) -> tuple[VectorEnv, VectorEnv]:
-    """(reference SyncVectorEnv, adapter), reset, stepped once and partially reset, then wrapped for statistics."""
+def pair(make_env, model, mode: AutoresetMode, per_env: bool = False) -> tuple[VectorEnv, VectorEnv]:
+    """(reference SyncVectorEnv, adapter), reset, stepped once and partially reset, then wrapped for statistics by
+    gymnasium's vector wrapper; ``per_env``: recorded instead by a per-env wrapper around each reference sub-env and
+    by the adapter's ``record_episode_statistics``."""
     config = dict(model=model, episode_length=HORIZON, range_margin=math.inf)
-    single = [lambda i=i: ImaginationSingleEnv(make_env(num_envs=1, seed=i, **config)) for i in range(NUM_ENVS)]
-    reference = SyncVectorEnv(single, autoreset_mode=mode)
-    adapter = ImaginationVectorEnv(make_env(num_envs=NUM_ENVS, **config), mode)
+
+    def single(seed: int) -> gymnasium.Env:
+        env = ImaginationSingleEnv(make_env(num_envs=1, seed=seed, **config))
+        return PerEnvStatistics(env) if per_env else env
+
+    reference = SyncVectorEnv([lambda i=i: single(i) for i in range(NUM_ENVS)], autoreset_mode=mode)
+    adapter = ImaginationVectorEnv(make_env(num_envs=NUM_ENVS, **config), mode, record_episode_statistics=per_env)
     zeros = np.zeros((NUM_ENVS, 8), dtype=np.float32)
     for env in (reference, adapter):
         obs, info = env.reset(seed=0)
@@ -53,6 +62,8 @@ def pair(make_env, model, mode: AutoresetMode) -> tuple[VectorEnv, VectorEnv]:
         env.step(zeros)
         obs, info = env.reset(options={"reset_mask": RESTARTED.copy()})  # a fresh dict: SyncVectorEnv pops it
         assert info == {} and obs.shape == (NUM_ENVS, 105)
+    if per_env:
+        return reference, adapter
     return RecordEpisodeStatistics(reference), RecordEpisodeStatistics(adapter)
 
 
@@ -94,6 +105,33 @@ def test_same_infos_as_sync_vector_env(make_env, identity_world_model, mode: Aut
                 for env in (reference, adapter):
                     env.reset(options={"reset_mask": done.copy()})
     assert ends >= 2 * NUM_ENVS and (reported >= 2).all()
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_per_env_statistics_as_sync_vector_env(make_env, identity_world_model, mode: AutoresetMode) -> None:
+    reference, adapter = pair(make_env, identity_world_model, mode, per_env=True)
+    zeros = np.zeros((NUM_ENVS, 8), dtype=np.float32)
+    reported = np.zeros(NUM_ENVS, dtype=int)
+    for _ in range(STEPS):
+        (*_, ref_truncs, ref_infos), (*_, truncs, infos) = (env.step(zeros) for env in (reference, adapter))
+        assert layout(infos) == layout(ref_infos), f"{mode}: infos differ from SyncVectorEnv's over per-env wrappers"
+        np.testing.assert_array_equal(truncs, ref_truncs)
+        done = truncs
+        if done.any():
+            statistics = infos["final_info"] if mode == AutoresetMode.SAME_STEP else infos
+            reference_statistics = ref_infos["final_info"] if mode == AutoresetMode.SAME_STEP else ref_infos
+            assert statistics["_episode"].tolist() == done.tolist()
+            lengths = statistics["episode"]["l"]
+            # Per-env wrappers count from the first reset, and a partial reset restarts only the masked envs: every
+            # episode is a full one (not so under the vector wrapper, which pair() puts on after the partial reset).
+            np.testing.assert_array_equal(lengths[done], HORIZON)
+            np.testing.assert_array_equal(lengths, reference_statistics["episode"]["l"])
+            assert (statistics["episode"]["t"][done] >= 0).all() and (statistics["episode"]["r"][~done] == 0).all()
+            reported[done] += 1
+            if mode == AutoresetMode.DISABLED:
+                for env in (reference, adapter):
+                    env.reset(options={"reset_mask": done.copy()})
+    assert (reported >= 2).all()
 
 
 def test_same_step_done_infos(make_env, identity_world_model) -> None:
