@@ -20,9 +20,7 @@ from worldmodel.config import load_config
 from worldmodel.dataset import TrajectoryDataset
 
 ROOT = Path(__file__).resolve().parents[2]
-URDF = Path("/work/shared/robots/anymal_d/anymal.urdf")
-if not URDF.exists():
-    URDF = ROOT.parent / "shared" / "robots" / "anymal_d" / "anymal.urdf"
+URDF = Path(__file__).parent / "robots" / "anymal_d" / "anymal.urdf"  # ANYbotics' URDF, vendored with its BSD licence
 
 
 @pytest.fixture(scope="module")
