@@ -355,14 +355,15 @@ def _dataset_section(dataset: dict[str, Any]) -> list[str]:
 
 
 def _world_model_section(run_eval: dict[str, Any]) -> list[str]:
-    """The RMSE table of the world model: the 32-step horizon, and the long one when it was evaluated."""
+    """The RMSE table of the world model: its training horizon (``data.forecast``), and the long one when it was
+    evaluated."""
     short, long = run_eval["short"], run_eval.get("long") or {}
     lines = [
         "## World model",
         "",
         "| horizon | RMSE (mean over steps, z-scored) | predict-the-mean floor | windows |",
         "|---|---|---|---|",
-        f"| 32 | {short['rmse_mean']:.3f} | {_mean(short['mean_floor']):.3f} | {short['windows']} |",
+        f"| {len(short['rmse'])} | {short['rmse_mean']:.3f} | {_mean(short['mean_floor']):.3f} | {short['windows']} |",
     ]
     if long:
         lines.append(

@@ -1,6 +1,7 @@
 """World-model evaluation on validation data, in normalized (z-scored) units (paper, Sec. Evaluation Metrics).
 
-- RMSE per forecast step over the training horizon (32 steps) on validation windows;
+- RMSE per forecast step over the training horizon (``data.forecast`` steps, 32 in the shipped configs) on
+  validation windows;
 - long-horizon open-loop RMSE up to 160 steps (the MOPO imagination depth) on held-out segments long
   enough for 32 history + 160 forecast rows;
 - the predict-the-mean floor on the same targets (predicting the training mean is 0 in normalized
@@ -221,7 +222,9 @@ def evaluate_runs(config: EvalConfig) -> dict[str, Any]:
         results[_run_name(run)] = evaluate_run(loaded, config, device)
     report = {"results": results, "provenance": provenance(to_dict(config), config.seed)}
     atomic_write_json(out / "eval.json", report)
-    plot_step_rmse({name: r["short"] for name, r in results.items()}, out / "rmse_per_step.png", "validation, 32 steps")
+    horizons = sorted({len(r["short"]["rmse"]) for r in results.values()})  # each model's data.forecast
+    title = f"validation, {'/'.join(str(h) for h in horizons)} steps"
+    plot_step_rmse({name: r["short"] for name, r in results.items()}, out / "rmse_per_step.png", title)
     long = {name: r["long"] for name, r in results.items() if r.get("long")}
     if long:
         plot_step_rmse(long, out / "rmse_long_horizon.png", f"open loop, {config.long_horizon} steps")
