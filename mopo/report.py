@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 
 from mopo.episode_figures import sweep_episode_figure
 from mopo.sweep_summary import (
+    behaviour_note,
     cell_row,
     iteration_curves,
     markdown_table,
@@ -94,7 +95,7 @@ def sweep_decision(cells: list[dict[str, Any]]) -> dict[str, Any]:
 def sweep_table(cells: list[dict[str, Any]], decision: dict[str, Any] | None = None) -> str:
     """Markdown: the per-(λ, κ) table with its notes, then the verdict paragraph."""
     decision = decision or sweep_decision(cells)
-    table = markdown_table(decision["summary"], decision["separation"])
+    table = markdown_table(decision["summary"], decision["separation"], behaviour_note(cells))
     return f"{table}\n**Verdict.** {decision['verdict']}\n"
 
 

@@ -254,15 +254,15 @@ def _behaviour_sentence(summary: list[dict[str, Any]]) -> str:
             f"{label} ({describe(intervals[label], '{:+.3g}')}, {_seeds(intervals[label])})" for label in beats
         )
         return (
-            "The offline policy measurably beats the behaviour policy from the same starts (simulated - behaviour "
-            f"per seed, {100 * CONFIDENCE:.0f}% t-interval above 0) at {names}."
+            "The offline policy measurably beats the behaviour behind the data (its continuation in the data, see the "
+            f"note; simulated - behaviour per seed, {100 * CONFIDENCE:.0f}% t-interval above 0) at {names}."
         )
     best = max(known, key=lambda row: row["improvement"][0])
     interval = intervals[_label(best)]
     return (
-        "No λ's offline policy measurably beats the behaviour policy from the same starts; the best is "
-        f"{_label(best)} with simulated - behaviour = {describe(interval, '{:+.3g}')} over {_seeds(interval)}, "
-        f"{judge(interval, 'higher')}."
+        "No λ's offline policy measurably beats the behaviour behind the data (its continuation in the data, see the "
+        f"note); the best is {_label(best)} with simulated - behaviour = {describe(interval, '{:+.3g}')} over "
+        f"{_seeds(interval)}, {judge(interval, 'higher')}."
     )
 
 
@@ -329,8 +329,31 @@ TABLE = (
 """The Markdown table's columns after λ (and κ) and seeds."""
 
 
-def markdown_table(summary: list[dict[str, Any]], separation: dict[tuple[float, float | None], int | None]) -> str:
-    """One row per (λ, κ), mean ± std over seeds, with the separation iteration and the notes that define them."""
+def behaviour_note(cells: list[dict[str, Any]]) -> str:
+    """The table's note on its behaviour column, written from the source the cells' numbers came from
+    (:func:`cell_row`): the data's own continuation over the starts where it is complete, or the training-log proxy."""
+    at_starts = [((cell.get("behaviour") or {}).get("at_starts") or {}) for cell in cells]
+    complete = [a for a in at_starts if a.get("return_at_starts") is not None]
+    if complete and len(complete) == len(cells):
+        kept, starts = sum(a["complete_starts"] for a in complete), sum(a["starts"] for a in complete)
+        return (
+            "Behaviour @ horizon: the data's own continuation from the cells' starts, summed from the recorded rewards "
+            f"over the {kept} of {starts} starts whose continuation is complete in the data (segments cut before the "
+            "horizon are left out, so it is another subset of starts than the policy's return and biased toward "
+            "early terminations); the behaviour policy evaluated exactly as the offline policy is `mopo evaluate "
+            "policy=<collection>/ppo_final.pt` (the pipeline's diagnostics)."
+        )
+    return (
+        "Behaviour @ horizon: where the data gives no complete continuation from the starts, the behaviour policy's "
+        "best mean reward per step in its training log × horizon (a proxy, not measured from these starts)."
+    )
+
+
+def markdown_table(
+    summary: list[dict[str, Any]], separation: dict[tuple[float, float | None], int | None], behaviour: str = ""
+) -> str:
+    """One row per (λ, κ), mean ± std over seeds, with the separation iteration and the notes that define them;
+    ``behaviour`` is the behaviour column's note (:func:`behaviour_note`)."""
     with_kappa = any(row["truncate_kappa"] is not None for row in summary)
     head = ["λ", *(["κ"] if with_kappa else []), "seeds", *(title for _, title in TABLE), "separates at"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -342,9 +365,9 @@ def markdown_table(summary: list[dict[str, Any]], separation: dict[tuple[float, 
     notes = (
         "Returns over the evaluation horizon from the held-out starts of the final simulator evaluation of the "
         "exported (offline-selected) policy; mean ± std over seeds. Offline criterion: that checkpoint's penalized "
-        "imagined return from training-split starts (what selected it). Behaviour @ horizon: the behaviour policy's "
-        "best reward per step × horizon. Selection regret: best simulated return over the candidates in hindsight "
-        "minus the selected one's. Separates at: the first simulator-evaluation iteration from which on the mean "
-        f"gap exceeds {100 * SEPARATION_FRACTION:.0f}% of |imagined return| (— : never)."
+        f"imagined return from training-split starts (what selected it). {behaviour} Selection regret: best "
+        "simulated return over the candidates in hindsight minus the selected one's. Separates at: the first "
+        "simulator-evaluation iteration from which on the mean gap exceeds "
+        f"{100 * SEPARATION_FRACTION:.0f}% of |imagined return| (— : never)."
     )
     return "\n".join(lines) + "\n\n" + notes + "\n"

@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from mopo.report import sweep_decision
-from mopo.sweep_summary import markdown_table, pick_offline, pick_simulated, separation_iteration, summarize
+from mopo.sweep_summary import (
+    behaviour_note,
+    markdown_table,
+    pick_offline,
+    pick_simulated,
+    separation_iteration,
+    summarize,
+)
 
 
 def cell(penalty_lambda: float, seed: int, gap: float, offline: float, simulated: float, run_dir: str = "") -> dict:
@@ -73,7 +80,7 @@ def test_verdict_shrinking_gap_and_a_policy_that_beats_the_behaviour() -> None:
     assert "over 3 seeds at each λ: λ=0: 9.2 [8.7, 9.7], λ=0.5" in text  # 9, 9.2, 9.4: ± 4.303 * 0.2 / sqrt(3)
     assert "Imagination overestimates measurably at every λ (gap > 0)." in text
     # simulated - behaviour = 2, 3, 4 per seed: 3 ± 4.303 / sqrt(3)
-    assert "measurably beats the behaviour policy from the same starts" in text and "λ=0 (+3 [+0.516, +5.48]" in text
+    assert "measurably beats the behaviour behind the data" in text and "λ=0 (+3 [+0.516, +5.48]" in text
     assert "On this data pick λ=0" in text
 
 
@@ -90,7 +97,7 @@ def test_verdict_needs_a_measurable_trend_and_difference() -> None:
     text = sweep_decision(few)["verdict"]
     assert "|gap| shows no trend over λ (Spearman ρ = +1.00 over 3 cells of 3 λ values, permutation p = 0.33" in text
     assert "exact over all 6 arrangements" in text
-    assert "No λ's offline policy measurably beats the behaviour policy" in text
+    assert "No λ's offline policy measurably beats the behaviour behind the data" in text
     assert "over 1 seed, one seed: no comparison." in text
     assert "On this data pick λ=5" in text  # equal offline criteria: the largest λ
     # Over 5 λ values a perfect order is 2 of 120 orders: it grows.
@@ -137,3 +144,13 @@ def test_table_columns_and_curves(tmp_path: Path) -> None:
     assert table.splitlines()[2].endswith("| 10 |")
     kappa = [{**c, "truncate_kappa": 3.0} for c in cells]
     assert "| κ |" in markdown_table(summarize(kappa), {})
+
+
+def test_the_behaviour_note_names_the_source_and_the_starts_it_covers() -> None:
+    at = {"return_at_starts": 0.2, "complete_starts": 4, "starts": 32}
+    note = behaviour_note(
+        [{"behaviour": {"at_starts": at}}, {"behaviour": {"at_starts": {**at, "complete_starts": 2}}}]
+    )
+    assert "over the 6 of 64 starts whose continuation is complete" in note and "ppo_final.pt" in note
+    proxy = behaviour_note([{"behaviour": {"best_return_at_horizon": 1.0, "at_starts": {"missing": "no rewards"}}}])
+    assert "best mean reward per step in its training log" in proxy and "of 32 starts" not in proxy
