@@ -9,12 +9,14 @@ Two measurements on the pipeline's own collection and world model, seconds each 
   only;
 - **reward replay** (:mod:`mopo.reward_replay`) of the collection's dataset and the world model.
 
-How a pair reads (:func:`reading`, per λ, means over seeds):
+How a pair reads (:func:`reading`, per λ, differences offline − behaviour paired by seed with 95 % t-intervals,
+:mod:`mopo.paired_stats`; one seed gives no reading):
 
-- ``optimizer``: the behaviour policy scores higher than the offline policy on the offline policy's own objective,
-  the imagined return minus λ·u: a better policy of that objective exists in the model, and PPO did not find it;
-- ``model``: the world model rates the offline policy at least as high as the behaviour policy (imagined return) but
-  the simulator rates it lower: model error the penalty did not hold off.
+- ``optimizer``: the behaviour policy scores measurably higher than the offline policy on the offline policy's own
+  objective, the imagined return minus λ·u: a better policy of that objective exists in the model, and PPO did not
+  find it;
+- ``model``: the world model rates the offline policy not measurably lower than the behaviour policy (imagined
+  return) but the simulator rates it measurably lower: model error the penalty did not hold off.
 
 Outputs in ``<pipeline>/diagnostics/``: ``behaviour/<cell>.json`` (+ ``.md``, the evaluation reports),
 ``reward_replay.json`` (+ ``.md``) and ``diagnostics.json`` (the pairs, their readings and the replay's verdict).
@@ -27,8 +29,10 @@ from typing import Any
 
 import numpy as np
 
+from mopo.backend_comparison import json_safe
 from mopo.evaluate import evaluate_policy, table_number
 from mopo.mopo_config import MopoConfig
+from mopo.paired_stats import Interval, judge, paired_difference
 from mopo.reward_replay import ReplayConfig, replay_rewards, replay_table
 from mopo.sweep import SweepConfig, cell_config, cell_name, final_evaluation_config
 from worldmodel.io import atomic_write_json
@@ -75,13 +79,20 @@ def run_diagnostics(
     pairs = []
     for value in sorted({record["penalty_lambda"] for record in cells}):
         at = [record for record in cells if record["penalty_lambda"] == value]
+        differences = {
+            key: paired_difference(
+                {r["seed"]: r[key] for r in at}, {r["seed"]: behaviour[(value, r["seed"])][key] for r in at}
+            )
+            for key in SIDES
+        }
         pair = {
             "penalty_lambda": value,
             "seeds": len(at),
             "behaviour": {key: _mean([behaviour[(value, r["seed"])][key] for r in at]) for key in SIDES},
             "offline": {key: _mean([r[key] for r in at]) for key in SIDES},
+            "offline_minus_behaviour": differences,
         }
-        pairs.append({**pair, "reading": reading(pair["behaviour"], pair["offline"])})
+        pairs.append({**pair, "reading": reading(differences)})
     replay = replay_rewards(
         ReplayConfig(
             dataset=str(dataset),
@@ -96,23 +107,23 @@ def run_diagnostics(
         "checkpoint": str(checkpoint),
         "num_starts": sweep.final_eval_starts,
         "horizon": cell.sim_eval_horizon,
-        "pairs": pairs,
+        "pairs": json_safe(pairs),
         "reward_replay": {"out": replay["out"], "data_agrees": replay["data"]["agrees"]},
     }
     atomic_write_json(folder / "diagnostics.json", summary)
     return {**summary, "reward_replay": replay}
 
 
-def reading(behaviour: dict[str, float | None], offline: dict[str, float | None]) -> str:
-    """``optimizer``, ``model``, both (``optimizer, model``) or ``—`` for one pair of means (module docstring)."""
-    if any(value is None for value in (*behaviour.values(), *offline.values())):
-        return "—"
+def reading(differences: dict[str, Interval]) -> str:
+    """``optimizer``, ``model``, both (``optimizer, model``), ``—`` or ``one seed: no reading`` from the paired
+    differences offline − behaviour of each side (module docstring)."""
+    verdicts = {key: judge(interval, "higher") for key, interval in differences.items()}
+    if any(verdict in ("one seed: no comparison", "no common seed") for verdict in verdicts.values()):
+        return "one seed: no reading"
     found = []
-    if behaviour["imagined_penalized_return"] > offline["imagined_penalized_return"]:
+    if verdicts["imagined_penalized_return"] == "worse":
         found.append("optimizer")
-    if offline["imagined_return"] >= behaviour["imagined_return"] and (
-        offline["simulated_return"] < behaviour["simulated_return"]
-    ):
+    if verdicts["imagined_return"] != "worse" and verdicts["simulated_return"] == "worse":
         found.append("model")
     return ", ".join(found) or "—"
 
@@ -124,7 +135,8 @@ def diagnostics_section(diagnostics: dict[str, Any]) -> list[str]:
         "",
         f"The behaviour policy (`{diagnostics['checkpoint']}`, the collection's final PPO policy) evaluated exactly as "
         f"each offline policy: the same world model and imagination, the same {diagnostics['num_starts']} held-out "
-        f"starts, {diagnostics['horizon']} steps and seed (means over seeds).",
+        f"starts, {diagnostics['horizon']} steps and seed (means over seeds; the reading from the differences paired "
+        "by seed, 95 % t-intervals).",
         "",
         "| λ | behaviour: imagined | imagined − λ·u | simulated | offline: imagined | imagined − λ·u | simulated "
         "| reading |",
@@ -135,9 +147,10 @@ def diagnostics_section(diagnostics: dict[str, Any]) -> list[str]:
         lines.append(f"| {pair['penalty_lambda']:g} | {' | '.join(cells)} | {pair['reading']} |")
     lines += [
         "",
-        "*optimizer*: the behaviour policy scores higher on the offline policy's own objective (imagined − λ·u), so "
-        "PPO did not find the best policy in the model; *model*: the model rates the offline policy at least as high "
-        "as the behaviour policy, the simulator lower (model error the penalty did not hold off).",
+        "*optimizer*: the behaviour policy scores measurably higher on the offline policy's own objective (imagined − "
+        "λ·u), so PPO did not find the best policy in the model; *model*: the model rates the offline policy not "
+        "measurably lower than the behaviour policy, the simulator measurably lower (model error the penalty did not "
+        "hold off).",
         "",
         "### Reward replay",
         "",
