@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from worldmodel.config import flatten
 from worldmodel.dataset import TrajectoryDataset
 
 RUN_KEYS = ("seed", "out_dir", "overwrite", "device", "sim_threads", "torch_threads", "tensorboard")
@@ -118,17 +119,7 @@ def _config_difference(recorded: dict[str, Any] | None, actual: dict[str, Any] |
     """The first keys whose values differ, e.g. ``"iterations 66 vs 100; ppo.learning_rate 0.001 vs 0.0003"``."""
     if recorded is None or actual is None:
         return f"{'not recorded' if recorded is None else 'recorded'} vs {'none' if actual is None else 'recorded'}"
-    flat_recorded, flat_actual = _flatten(recorded), _flatten(actual)
+    flat_recorded, flat_actual = flatten(recorded), flatten(actual)
     keys = [k for k in dict.fromkeys([*flat_recorded, *flat_actual]) if flat_recorded.get(k) != flat_actual.get(k)]
     parts = [f"{k} {flat_recorded.get(k, 'absent')} vs {flat_actual.get(k, 'absent')}" for k in keys[:_SHOWN]]
     return "; ".join(parts) + (f"; {len(keys) - _SHOWN} more" if len(keys) > _SHOWN else "")
-
-
-def _flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in config.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat

@@ -84,7 +84,7 @@ def two_processes(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> tu
         process.join()
     assert not hung, f"the 2-process run did not finish within {TIMEOUT_S:.0f} s"
     assert [process.exitcode for process in processes] == [0] * PROCESSES
-    return out / "run", [torch.load(out / f"rank{rank}.pt") for rank in range(PROCESSES)]
+    return out / "run", [torch.load(out / f"rank{rank}.pt", weights_only=True) for rank in range(PROCESSES)]
 
 
 @pytest.fixture(scope="module")

@@ -114,7 +114,7 @@ def test_a_runtime_error_that_is_not_a_write_passes_unchanged(tmp_path: Path) ->
     atomic_torch_save(target, {"w": torch.ones(3)})
     with pytest.raises(RuntimeError, match="cannot pickle this"):
         atomic_torch_save(target, {"w": Unpicklable()})
-    assert torch.equal(torch.load(target)["w"], torch.ones(3))
+    assert torch.equal(torch.load(target, weights_only=True)["w"], torch.ones(3))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.pt"]
 
 
