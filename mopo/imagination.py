@@ -176,7 +176,8 @@ class ImaginationEnv(VecEnv):
             observations ``{"policy": (N, O)}`` (after resets); rewards (N,) float32 = raw reward - penalty;
             dones (N,) int64 (terminated or timed out); extras:
 
-            - ``time_outs`` (N,) bool: timed out (episode length or uncertainty) and not terminated (PPO bootstraps);
+            - ``time_outs`` (N,) bool: timed out (episode length, uncertainty, or a rejected step with
+              ``rejected_end=time_out``) and not terminated (PPO bootstraps);
             - ``terminated`` (N,) bool; ``rejected`` (N,) bool: the guard rejected the prediction (the episode ended,
               as a time-out or a termination per ``rejected_end``); ``end_cause`` (N,) int64: index into
               :data:`END_CAUSES`, -1 = not ended;
@@ -276,7 +277,7 @@ class ImaginationEnv(VecEnv):
         extras = {
             "time_outs": time_outs,
             "terminated": terminated,
-            "rejected": ~(guarded.finite & guarded.in_range),
+            "rejected": guarded.rejected,
             "end_cause": torch.where(causes.any(dim=0), causes.float().argmax(dim=0), -1),
             "raw_reward": raw_reward,
             "penalty": penalty,

@@ -85,6 +85,7 @@ class GuardedStep:
         uncertainty_per_env: u; the penalty's bound where the guard rejected the prediction. Shape: (N,).
         finite: Observed state and u are finite. Shape: (N,) bool.
         in_range: The observed state is inside the data's range. Shape: (N,) bool.
+        rejected: The prediction was rejected (not finite, or out of range). Shape: (N,) bool.
     """
 
     next_state: Tensor
@@ -92,6 +93,7 @@ class GuardedStep:
     uncertainty_per_env: Tensor
     finite: Tensor
     in_range: Tensor
+    rejected: Tensor
 
 
 class StateGuard:
@@ -140,12 +142,12 @@ class StateGuard:
         finite = torch.isfinite(next_state).all(dim=-1) & torch.isfinite(uncertainty)
         next_state = torch.where(finite.unsqueeze(-1), next_state, state)
         in_range = ((next_state >= self.state_low) & (next_state <= self.state_high)).all(dim=-1)
-        rejected = torch.full_like(uncertainty, self.rejected_uncertainty)
-        uncertainty = torch.where(finite & in_range, uncertainty, rejected)
+        rejected = ~(finite & in_range)
+        uncertainty = torch.where(rejected, torch.full_like(uncertainty, self.rejected_uncertainty), uncertainty)
         next_state = torch.clamp(next_state, self.state_low, self.state_high)
         if fed is not None:
             fed = torch.clamp(torch.where(finite.view(1, -1, 1), fed, current_fed), self._fed_low, self._fed_high)
-        return GuardedStep(next_state, fed, uncertainty, finite, in_range)
+        return GuardedStep(next_state, fed, uncertainty, finite, in_range, rejected)
 
 
 def rejected_step_floor(rejected_end: RejectedEnd, windows: WindowData) -> float | None:
@@ -172,7 +174,7 @@ def rejected_reward(raw_reward: Tensor, guarded: GuardedStep, floor: float | Non
     reward (``rejected_end=time_out``; None keeps the task's reward of the clamped state)."""
     if floor is None:
         return raw_reward
-    return torch.where(guarded.finite & guarded.in_range, raw_reward, torch.full_like(raw_reward, floor))
+    return torch.where(guarded.rejected, torch.full_like(raw_reward, floor), raw_reward)
 
 
 def terminations(
@@ -185,9 +187,8 @@ def terminations(
     learned_done = prediction.termination_logit.mean(dim=0) > 0.0 if termination != "task" else no
     nonfinite = ~guarded.finite
     out_of_range = guarded.finite & ~guarded.in_range
-    valid = guarded.finite & guarded.in_range
-    task_end, learned_end = task_done & valid, learned_done & valid & ~task_done
-    rejected = nonfinite | out_of_range
+    rejected = guarded.rejected
+    task_end, learned_end = task_done & ~rejected, learned_done & ~rejected & ~task_done
     rejected_time_outs = rejected if rejected_end == "time_out" else no
     terminated = (rejected & ~rejected_time_outs) | task_end | learned_end
     return terminated, rejected_time_outs, torch.stack([nonfinite, out_of_range, task_end, learned_end, no, no])
