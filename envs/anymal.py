@@ -247,6 +247,37 @@ class AnymalTask(Task):
             )
         )
 
+    def resample_drawn_context(
+        self, context: AnymalContext, mask: Tensor, generator: torch.Generator | None = None
+    ) -> None:
+        """New commands, and the full 10 s until the task's own resampling, for the envs where ``mask`` (N,) is set;
+        the others keep theirs (fresh commands are drawn for all N: no host sync)."""
+        fresh = self._draw_commands(len(mask), context.command.device, generator)
+        context.command.copy_(torch.where(mask.unsqueeze(-1), fresh, context.command))
+        full = torch.full_like(context.command_time_left, self.command_resampling_time)
+        context.command_time_left.copy_(torch.where(mask, full, context.command_time_left))
+
+    push_dims = (0, 1)
+    """A push offsets the base's planar velocity (x, y in the base frame; Isaac Lab's push event offsets x, y in the
+    world frame, which differs only by the base's yaw for a level robot)."""
+
+    OBSERVATION_NOISE = (
+        ("base_lin_vel", 3, 0.1),
+        ("base_ang_vel", 3, 0.2),
+        ("projected_gravity", 3, 0.05),
+        ("command", 3, 0.0),
+        ("joint_pos", 12, 0.01),
+        ("joint_vel", 12, 1.5),
+        ("previous_action", 12, 0.0),
+    )
+    """(block, width, half-width) of the uniform observation noise of Isaac Lab's velocity task, per block of the
+    48-dim observation in :meth:`policy_observation`'s order."""
+
+    def observation_noise(self, device: str | torch.device = "cpu") -> Tensor:
+        """Isaac Lab's uniform noise half-widths (48,) (:attr:`OBSERVATION_NOISE`)."""
+        widths = [torch.full((width,), scale) for _, width, scale in self.OBSERVATION_NOISE]
+        return torch.cat(widths).to(device)
+
     def _draw_commands(self, count: int, device: torch.device | str, generator: torch.Generator | None) -> Tensor:
         """``count`` commands (vx, vy, wz) uniform in the command range, ``standing_fraction`` of them zero."""
         draw = torch.rand(count, 3, device=device, generator=generator) * 2 - 1

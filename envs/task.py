@@ -187,6 +187,25 @@ class Task(ABC):
         """Moves ``context`` on by one step in place, after the reward: ``action`` (N, A), ``contacts`` (N, C)."""
         return None
 
+    def resample_drawn_context(self, context: Any, mask: torch.Tensor, generator: torch.Generator | None = None) -> None:
+        """Draws the ``drawn_context`` afresh (ANYmal: a new command and its full resampling time) for the envs where
+        ``mask`` (N,) bool is set, in place, without a host synchronisation; the imagination's command resampling
+        (``mopo/imagination_events.py``). Only tasks with a ``drawn_context`` implement it.
+
+        Raises:
+            NotImplementedError: For a task that draws no context.
+        """
+        raise NotImplementedError(f"task {self.name!r} draws no context to resample")
+
+    push_dims: tuple[int, ...] = ()
+    """State dims that a push perturbs by a velocity offset (ANYmal: the base's planar velocity,
+    ``mopo/imagination_events.py``); empty when the task defines no push."""
+
+    def observation_noise(self, device: str | torch.device = "cpu") -> torch.Tensor:
+        """Half-width of the uniform noise on each policy-observation dim that the task's own training adds
+        (ANYmal: Isaac Lab's); (O,) float32, zeros when it adds none (the default)."""
+        return torch.zeros(self.observation_dim, device=device)
+
     def action_bounds(self, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
         """The action box (low, high), each (A,) float32, read from the simulator's action space."""
         env = self.make_env()

@@ -37,7 +37,7 @@ from envs.batched_sim import BatchedPhysicsTask, BatchedStepper
 from envs.stepping import GymStepper, TaskStepper
 from envs.task import Task, check_dataset_fits, task_class
 from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
+from mopo.imagination_config import ImaginationConfig, without_events
 from mopo.starts import data_state_bounds
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import from_dict, replace
@@ -210,7 +210,8 @@ class WorldModelBackend:
     reseeded, so the drawn heads (and samples) are the same in every evaluation.
 
     Args:
-        config: The imagined environment; ``num_envs`` is replaced by ``num_envs``.
+        config: The imagined environment; ``num_envs`` is replaced by ``num_envs`` and its training events are
+            turned off (the evaluation runs the model undisturbed).
         world_model: The loaded world model.
         task: The task.
         windows: Windows whose segments the env draws from after a termination (those steps are masked).
@@ -229,7 +230,7 @@ class WorldModelBackend:
         state_bounds: tuple[np.ndarray, np.ndarray],
         num_envs: int,
     ) -> None:
-        self.config = replace(config, num_envs=num_envs)
+        self.config = without_events(replace(config, num_envs=num_envs))
         self.env = ImaginationEnv(self.config, world_model, task, windows, state_bounds)
         self.num_envs = num_envs
         self.device = self.env.device

@@ -29,7 +29,9 @@ and 6 are :mod:`mopo.imagination_step`):
    ``config.rejected_end``.
 6. truncate: a time-out (PPO bootstraps it) at ``config.episode_length`` steps, or at the first step with
    ``u > kappa * u_ref`` (``config.truncate_kappa``).
-7. reset: done envs restart at once. Every ended episode counts under exactly one cause, in the order of
+7. events (``config.events``, off by default; :mod:`mopo.imagination_events`): commands resampled, pushes on the
+   observed and fed states, and, in :meth:`ImaginationEnv.get_observations`, observation noise.
+8. reset: done envs restart at once. Every ended episode counts under exactly one cause, in the order of
    :data:`~mopo.episodes.END_CAUSES`.
 
 Task context (``Task.initial_context``): per-env quantities the reward and observation need but the state lacks
@@ -53,6 +55,7 @@ from torch import Tensor
 from envs.task import Task
 from mopo.episodes import END_CAUSES, EpisodeBook
 from mopo.imagination_config import ImaginationConfig, check_compatible
+from mopo.imagination_events import ImaginationEvents
 from mopo.imagination_step import (
     GuardedStep,
     StateGuard,
@@ -139,6 +142,7 @@ class ImaginationEnv(VecEnv):
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
         self._context_generator = torch.Generator(device=self.device).manual_seed(config.seed + CONTEXT_SEED_OFFSET)
         self.rollout = ModelRolloutState(self.model, self.num_envs, self.device, config.compile_step)
+        self.events = ImaginationEvents(config.events, task, self.num_envs, self.normalizer, self.device, config.seed)
         self.cfg = self.describe()
 
         n = self.num_envs
@@ -161,8 +165,9 @@ class ImaginationEnv(VecEnv):
     # ------------------------------------------------------------------------------------------------------
 
     def get_observations(self) -> TensorDict:
-        """``{"policy": task.policy_observation(state, context=context)}``, (N, O)."""
-        observation = self.task.policy_observation(self.state, context=self.context)
+        """``{"policy": task.policy_observation(state, context=context)}``, (N, O), with the training events'
+        observation noise when it is on."""
+        observation = self.events.observe(self.task.policy_observation(self.state, context=self.context))
         return TensorDict({"policy": observation}, batch_size=[self.num_envs])
 
     @torch.no_grad()
@@ -201,8 +206,10 @@ class ImaginationEnv(VecEnv):
         raw_reward, penalty = self._reward(state, action, guarded, contacts)
         terminated, rejected_time_outs, causes = terminations(prediction, guarded, self.task, *self._end_rules)
         time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated, rejected_time_outs, causes)
-        self.state = guarded.next_state
-        self.rollout.commit(hidden, guarded.fed)
+        self.state, fed = guarded.next_state, guarded.fed
+        if self.events.active:
+            self.state, fed = self.events.step(self.state, fed, self.context)
+        self.rollout.commit(hidden, fed)
         step_counts = self.episodes.add_step(raw_reward, penalty, causes)
         dones = terminated | time_outs
         log = self._log(raw_reward, penalty, guarded.uncertainty_per_env, step_counts, time_outs)
@@ -373,6 +380,7 @@ class ImaginationEnv(VecEnv):
         self.start_row = self.start_row.index_copy(0, env_ids, histories.index.to(self.device, torch.long))
         self.episode_length_buf = self.episode_length_buf.index_fill(0, env_ids, 0)
         self.episodes.restart(env_ids)
+        self.events.restart(env_ids)
         contacts = None if histories.contacts is None else histories.contacts.to(self.device)
         history_actions = self.normalizer.denormalize_actions(actions)
         self.task.reset_context(self.context, env_ids, self._context_generator, history_actions, contacts)

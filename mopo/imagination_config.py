@@ -4,10 +4,11 @@ the check that a world model and a task fit them."""
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, Literal, get_args, get_type_hints
 
 from envs.task import Task
+from mopo.imagination_events import EventsConfig
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.errors import ConfigError
 from worldmodel.ranges import bounded, check_ranges
@@ -76,6 +77,9 @@ class ImaginationConfig:
     never cheaper than staying, at every lambda (``mopo/imagination_step.py`` says why). ``termination``: a terminal
     step with the task's reward of the clamped state, the rule before that choice; at lambda = 0 it makes leaving
     the data a free end of every episode whose rewards are still negative, which PPO learns to take (RESULTS.md)."""
+    events: EventsConfig = field(default_factory=EventsConfig)
+    """Training events: command resampling inside episodes, pushes, observation noise (``mopo/imagination_events.py``;
+    all off by default). Evaluations run without them (:func:`without_events`)."""
     start_split: StartSplit = "train"
     """Split whose segments give the start histories (used by :func:`mopo.imagination_factory.make_imagination_env`)."""
     seed: int = bounded(0, low=0)
@@ -96,6 +100,12 @@ class ImaginationConfig:
                     f"imagination.{f.name}: expected one of {allowed}, got {getattr(self, f.name)!r}; fix the config"
                 )
         check_ranges(self, "imagination")
+
+
+def without_events(config: ImaginationConfig) -> ImaginationConfig:
+    """``config`` with every training event off: what the evaluations in the world model run, as the simulator's
+    evaluation runs MuJoCo undisturbed."""
+    return dataclasses.replace(config, events=EventsConfig())
 
 
 def check_compatible(config: ImaginationConfig, world_model: LoadedWorldModel, task: Task) -> None:

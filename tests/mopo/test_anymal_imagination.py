@@ -20,9 +20,10 @@ from envs.anymal import AnymalContext
 from envs.anymal_physics import CONTACT_NAMES
 from envs.collect import CollectConfig, collect
 from envs.task import Task
-from mopo.dynamics import ImaginationData, load_imagination_data
+from mopo.dynamics import ImaginationData, WorldModelBackend, load_imagination_data
 from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
+from mopo.imagination_events import EventsConfig
 from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from mopo.starts import start_rows
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
@@ -212,3 +213,88 @@ def test_both_sides_see_the_same_commands(anymal_world_model, anymal_data, anyma
         torch.testing.assert_close(seen_imagined[:, COMMAND], seen_simulated[:, COMMAND])
     assert imagined_obs[0][:, COMMAND].abs().sum() > 0
     assert torch.isfinite(imagined.rewards).all() and torch.isfinite(simulated.rewards).all()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# training events (mopo/imagination_events.py): command resampling, pushes, observation noise
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _per_head(loaded: LoadedWorldModel) -> LoadedWorldModel:
+    """The same weights with member streams (``feedback=per_head``): pushes must reach every member's fed state."""
+    config = dataclasses.replace(loaded.model.config, feedback="per_head")
+    meta = loaded.meta
+    model = WorldModel(config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination).eval()
+    model.load_state_dict(loaded.model.state_dict())
+    return dataclasses.replace(loaded, model=model)
+
+
+def _events_env(world_model, task, windows, **events: object) -> ImaginationEnv:
+    # range_margin=inf and the task's termination only: the random-weight model's steps are all accepted, so the
+    # envs compared below do not reset during the few steps the tests take (checked where it matters).
+    return make_env(
+        world_model, task, windows, termination="task", range_margin=float("inf"), events=EventsConfig(**events)
+    )
+
+
+def test_commands_are_resampled_inside_episodes_at_the_configured_interval(
+    anymal_world_model, anymal_task, anymal_windows
+) -> None:
+    env = _events_env(anymal_world_model, anymal_task, anymal_windows, command_resampling_steps=[3, 3])
+    commands, alive = [env.context.command.clone()], torch.ones(env.num_envs, dtype=torch.bool)
+    for _ in range(6):
+        _, _, dones, _ = env.step(torch.zeros(env.num_envs, env.num_actions))
+        alive &= ~dones.bool()
+        commands.append(env.context.command.clone())
+    assert alive.any()
+    changed = [bool((after[alive] != before[alive]).all(dim=-1).all()) for before, after in zip(commands, commands[1:])]
+    # every env draws a new command after steps 3 and 6 and keeps it otherwise (the task's own 10 s never fire here)
+    assert changed == [False, False, True, False, False, True]
+
+
+def test_pushes_offset_the_planar_velocity_of_the_observed_and_every_fed_state(
+    anymal_world_model, anymal_task, anymal_windows
+) -> None:
+    model = _per_head(anymal_world_model)
+    pushed = _events_env(model, anymal_task, anymal_windows, push_interval_steps=[2, 2], push_velocity=0.5)
+    plain = _events_env(model, anymal_task, anymal_windows)
+    actions = torch.randn(pushed.num_envs, pushed.num_actions, generator=torch.Generator().manual_seed(3))
+    for step in range(2):
+        _, _, dones_pushed, _ = pushed.step(actions)
+        _, _, dones_plain, _ = plain.step(actions)
+        assert not (dones_pushed.any() or dones_plain.any())
+        if step == 0:  # no push yet: identical
+            torch.testing.assert_close(pushed.state, plain.state)
+    offset = pushed.state - plain.state
+    dims = list(anymal_task.push_dims)
+    assert (offset[:, dims].abs() <= 0.5).all() and (offset[:, dims].abs() > 0).all()
+    torch.testing.assert_close(offset[:, 2:], torch.zeros_like(offset[:, 2:]))
+    std = model.normalizer.state_std[dims]
+    fed_offset = pushed.rollout.fed - plain.rollout.fed  # (E, N, D), normalized
+    torch.testing.assert_close(fed_offset[..., dims], (offset[:, dims] / std).expand_as(fed_offset[..., dims]))
+    torch.testing.assert_close(fed_offset[..., 2:], torch.zeros_like(fed_offset[..., 2:]))
+
+
+def test_observation_noise_changes_only_the_observation_within_the_task_widths(
+    anymal_world_model, anymal_task, anymal_windows
+) -> None:
+    noisy = _events_env(anymal_world_model, anymal_task, anymal_windows, observation_noise=1.0)
+    plain = _events_env(anymal_world_model, anymal_task, anymal_windows)
+    actions = torch.randn(noisy.num_envs, noisy.num_actions, generator=torch.Generator().manual_seed(4))
+    observed_noisy, reward_noisy, _, _ = noisy.step(actions)
+    observed_plain, reward_plain, _, _ = plain.step(actions)
+    torch.testing.assert_close(noisy.state, plain.state)
+    torch.testing.assert_close(reward_noisy, reward_plain)
+    noise = observed_noisy["policy"] - observed_plain["policy"]
+    widths = anymal_task.observation_noise()
+    assert (noise.abs() <= widths + 1e-6).all()  # 1e-6: float32 round-off of obs + noise - obs
+    assert (noise[:, widths > 0].abs() > 0).all()
+    torch.testing.assert_close(noise[:, widths == 0], torch.zeros_like(noise[:, widths == 0]))
+
+
+def test_evaluations_run_the_model_without_training_events(anymal_world_model, anymal_task, anymal_windows) -> None:
+    events = EventsConfig(command_resampling_steps=[1, 2], push_interval_steps=[1, 1], observation_noise=1.0)
+    config = ImaginationConfig(num_envs=4, history=HISTORY, device="cpu", events=events)
+    backend = WorldModelBackend(config, anymal_world_model, anymal_task, anymal_windows, None, 4)
+    assert not backend.env.events.active
+

@@ -15,6 +15,7 @@ from envs.collect import CollectConfig, runner_config
 from mopo.episodes import END_CAUSES
 from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
+from mopo.imagination_events import EventsConfig
 from mopo.imagination_factory import make_imagination_env
 from mopo.mopo_config import MopoConfig
 from worldmodel.config import from_dict, load_config, to_dict, upgrade
@@ -359,3 +360,10 @@ def test_the_old_horizon_key_is_refused_with_the_new_name_and_saved_configs_upgr
     current = to_dict(MopoConfig(imagination=ImaginationConfig(episode_length=12)))
     renamed = {("horizon" if key == "episode_length" else key): value for key, value in current["imagination"].items()}
     assert "horizon" in renamed and upgrade(MopoConfig, {**current, "imagination": renamed}) == current
+
+
+def test_events_a_task_cannot_have_are_refused(make_env) -> None:
+    with pytest.raises(ConfigError, match="command_resampling_steps: task 'ant' draws no command"):
+        make_env(events=EventsConfig(command_resampling_steps=[100, 120]))
+    with pytest.raises(ConfigError, match="push_interval_steps: task 'ant' defines no push"):
+        make_env(events=EventsConfig(push_interval_steps=[48, 96]))
