@@ -6,7 +6,8 @@ iteration (``done`` = iterations done, 1-based):
 1. writes one row at step ``done`` through our :class:`~worldmodel.metrics.MetricLogger`: the rollout's metrics
    (:attr:`RunnerHooks.rollout_metrics`, e.g. ``imagination/``) and ``policy/``: ``loss_<name>`` (PPO's mean
    losses), ``learning_rate`` (after the update's adaptation), ``action_std``, ``collection_time_s``,
-   ``update_time_s`` and ``wall_time_s``; the row also goes to :attr:`RunnerHooks.progress`;
+   ``update_time_s``, ``wall_time_s`` and ``explained_variance`` (of the critic on the rollout's return targets);
+   the row also goes to :attr:`RunnerHooks.progress`;
 2. every :attr:`RunnerHooks.eval_interval` iterations and after the last: :attr:`RunnerHooks.evaluate` (e.g. the
    simulator evaluation), whose metrics are logged at the same step, then a checkpoint.
 
@@ -61,6 +62,10 @@ class UpdateRecord:
     """Seconds from the rollout's first ``act`` to ``compute_returns``."""
     update_time_s: float
     """Seconds from ``compute_returns`` to the end of ``update``."""
+    explained_variance: float
+    """``1 - Var(returns - values) / Var(returns)`` over the rollout, before the update: how much of the GAE return
+    targets the critic already predicted (1 perfect, 0 no better than their mean, below 0 worse); NaN when the
+    returns do not vary."""
 
 
 class MopoPPO(PPO):
@@ -72,6 +77,7 @@ class MopoPPO(PPO):
         """Called after every ``update`` with its :class:`UpdateRecord`."""
         self._rollout_start: float | None = None
         self._collection_end = 0.0
+        self._explained_variance = math.nan
 
     def act(self, obs: TensorDict) -> torch.Tensor:
         if self._rollout_start is None:
@@ -81,6 +87,9 @@ class MopoPPO(PPO):
     def compute_returns(self, obs: TensorDict) -> None:
         self._collection_end = time.perf_counter()
         super().compute_returns(obs)
+        returns, values = self.storage.returns, self.storage.values
+        spread = returns.var()
+        self._explained_variance = float(1 - (returns - values).var() / spread) if spread > 0 else math.nan
 
     def update(self) -> Any:
         result = super().update()
@@ -91,6 +100,7 @@ class MopoPPO(PPO):
             learning_rate=float(self.learning_rate),
             collection_time_s=self._collection_end - start,
             update_time_s=end - self._collection_end,
+            explained_variance=self._explained_variance,
         )
         self._rollout_start = None
         for listener in self.update_listeners:
@@ -282,6 +292,7 @@ class MopoRunner(OnPolicyRunner):
         row["policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
         row["policy/collection_time_s"] = record.collection_time_s
         row["policy/update_time_s"] = record.update_time_s
+        row["policy/explained_variance"] = record.explained_variance
         row["policy/wall_time_s"] = time.perf_counter() - self._start
         self._log(hooks, row)
         self._summary = TrainingSummary(self.iterations_done, row, self._summary.last_evaluation)

@@ -74,6 +74,9 @@ def test_hooks_fire_every_iteration_and_every_k(make_env, tmp_path: Path) -> Non
         assert {"policy/loss_value", "policy/loss_surrogate", "policy/loss_entropy", "policy/action_std"} <= set(row)
         assert row["policy/collection_time_s"] > 0 and row["policy/update_time_s"] > 0
     assert iteration_rows[-1]["policy/learning_rate"] == runner.alg.learning_rate
+    storage = runner.alg.storage  # the last rollout's targets and values, as the update used them
+    explained = 1 - (storage.returns - storage.values).var() / storage.returns.var()
+    assert iteration_rows[-1]["policy/explained_variance"] == pytest.approx(float(explained), rel=1e-6)
     sim_rows = [row for row in rows if "sim/iteration" in row]
     assert [(row["step"], row["sim/iteration"]) for row in sim_rows] == [(2, 2.0), (4, 4.0), (5, 5.0)]
     assert [update["iteration"] for update in recorder.progress] == [1, 2, 2, 3, 4, 4, 5, 5]
@@ -127,7 +130,8 @@ def test_no_rsl_rl_attribute_or_method_is_replaced(make_env, tmp_path: Path) -> 
     plain = OnPolicyRunner(make_env(episode_length=12), tiny_train_config("PPO"), log_dir=None, device="cpu")
     added = {"iterations_done", "_hooks", "_summary", "_start", "_first", "_total"}
     assert set(vars(runner)) - set(vars(plain)) == added  # ours only add names rsl-rl does not use
-    assert set(vars(runner.alg)) - set(vars(plain.alg)) == {"update_listeners", "_rollout_start", "_collection_end"}
+    added_alg = {"update_listeners", "_rollout_start", "_collection_end", "_explained_variance"}
+    assert set(vars(runner.alg)) - set(vars(plain.alg)) == added_alg
 
 
 def test_refuses_a_config_without_mopo_ppo(make_env) -> None:
