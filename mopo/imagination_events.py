@@ -41,10 +41,10 @@ class EventsConfig:
     """Training events of the imagined environment (``imagination.events.*``; module docstring). All off by
     default; ``configs/anymal/imagination_reference.yaml`` sets the reference's values."""
 
-    command_resampling_steps: list[int] | None = None
+    command_resampling_steps: list[int] | None = bounded(None, low=1, none=True)
     """[low, high]: a new command every low..high steps (uniform per env and interval); None keeps the task's own
     schedule. Only for a task that draws a command (ANYmal)."""
-    push_interval_steps: list[int] | None = None
+    push_interval_steps: list[int] | None = bounded(None, low=1, none=True)
     """[low, high]: a push every low..high steps (uniform per env and interval); None: no pushes."""
     push_velocity: float = bounded(0.5, low=0)
     """Half-width of the uniform offset a push adds to each of the task's push dims (ANYmal: m/s)."""
