@@ -237,7 +237,7 @@ class ImaginationEnv(VecEnv):
         """The observed next state per ``config.prediction`` and its u, through the guard (steps 2 and 3)."""
         mode, per_member = self.config.prediction, self.rollout.per_member
         observed, fed = select_state(prediction, mode, self.head, per_member, self._generator)
-        uncertainty = uncertainty_per_sample(prediction, self.config.uncertainty)
+        uncertainty = uncertainty_per_sample(prediction, self.config.uncertainty, self.model.uncertainty_dims)
         return self.state_guard(state, observed, fed, self.rollout.fed, uncertainty)
 
     def _reward(

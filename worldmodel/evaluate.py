@@ -32,7 +32,7 @@ from worldmodel.io import atomic_write_json, provenance, resolve_device
 from worldmodel.model import WorldModel
 from worldmodel.ranges import bounded, check_ranges
 from worldmodel.rollout import autoregressive_rollout
-from worldmodel.uncertainty import aleatoric, epistemic_per_dim
+from worldmodel.uncertainty import aleatoric, epistemic_per_dim, mean_over_dims
 
 
 @dataclass
@@ -43,8 +43,8 @@ class RolloutErrors:
         rmse: RMSE over all state dims, shape (H,).
         group_rmse: RMSE per named state slice, each of shape (H,).
         group_epistemic: Mean epistemic uncertainty per named state slice (the members' variance averaged over
-            the slice's dims instead of all D), each of shape (H,): which part of the state the members
-            disagree on.
+            the slice's dims instead of all D; its informative ones where the model's u is over those), each of
+            shape (H,): which part of the state the members disagree on.
         mean_floor: RMSE of predicting the training mean, shape (H,).
         epistemic: Mean epistemic uncertainty, shape (H,).
         aleatoric: Mean aleatoric (predicted) variance, shape (H,).
@@ -102,6 +102,7 @@ def rollout_errors(
         "aleatoric": torch.zeros(horizon, device=device),
     }
     groups = {name: torch.zeros(horizon, device=device) for name in layout}
+    dims = model.uncertainty_dims
     group_disagreement = {name: torch.zeros(horizon, device=device) for name in layout}
     total = 0
     for batch in batches:
@@ -112,11 +113,12 @@ def rollout_errors(
             sums["squared"][step - 1] += squared.mean(dim=-1).sum()
             sums["floor"][step - 1] += target.square().mean(dim=-1).sum()
             disagreement = epistemic_per_dim(prediction)
-            sums["epistemic"][step - 1] += disagreement.mean(dim=-1).sum()
+            sums["epistemic"][step - 1] += mean_over_dims(disagreement, dims).sum()
             sums["aleatoric"][step - 1] += aleatoric(prediction).sum()
             for name, (start, stop) in layout.items():
                 groups[name][step - 1] += squared[:, start:stop].mean(dim=-1).sum()
-                group_disagreement[name][step - 1] += disagreement[:, start:stop].mean(dim=-1).sum()
+                in_group = None if dims is None else dims[start:stop]
+                group_disagreement[name][step - 1] += mean_over_dims(disagreement[:, start:stop], in_group).sum()
 
         autoregressive_rollout(model, batch.states, batch.actions, history, horizon, on_step=on_step)
         total += batch.states.shape[0]

@@ -14,17 +14,11 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from worldmodel.model import Prediction
+from worldmodel.uncertainty import mean_over_dims
 
 StateLoss = Literal["nll", "beta_nll", "mse"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
-
-
-def _mean_over_dims(values: Tensor, dims: Tensor | None) -> Tensor:
-    """(E, B, D) -> (E, B): mean over the state dims selected by the (D,) bool mask ``dims`` (all when None)."""
-    if dims is None:
-        return values.mean(dim=-1)
-    return (values * dims).sum(dim=-1) / dims.sum().clamp_min(1)
 
 
 def _weighted_mean(per_sample: Tensor, weights: Tensor | None) -> Tensor:
@@ -54,7 +48,7 @@ def gaussian_nll(
     """
     z = (target - prediction.mean) * torch.exp(-prediction.log_std)
     nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
-    return _weighted_mean(_mean_over_dims(nll, dims), weights)
+    return _weighted_mean(mean_over_dims(nll, dims), weights)
 
 
 def beta_nll(
@@ -74,12 +68,12 @@ def beta_nll(
     z = (target - prediction.mean) * torch.exp(-prediction.log_std)
     nll = 0.5 * z.square() + prediction.log_std + 0.5 * _LOG_2PI
     weight = torch.exp(2.0 * beta * prediction.log_std).detach()
-    return _weighted_mean(_mean_over_dims(nll * weight, dims), weights)
+    return _weighted_mean(mean_over_dims(nll * weight, dims), weights)
 
 
 def mse(prediction: Prediction, target: Tensor, weights: Tensor | None = None, dims: Tensor | None = None) -> Tensor:
     """Squared error of every member's mean, reduced like :func:`gaussian_nll`. target (B, D), weights (E, B)."""
-    return _weighted_mean(_mean_over_dims((target - prediction.mean).square(), dims), weights)
+    return _weighted_mean(mean_over_dims((target - prediction.mean).square(), dims), weights)
 
 
 def state_loss(

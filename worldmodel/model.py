@@ -36,6 +36,7 @@ Kind = Literal["ensemble", "mc_dropout"]
 Backbone = Literal["shared", "independent"]
 Activation = Literal["elu", "relu", "silu"]
 Feedback = Literal["mean", "random_head", "per_head"]
+UncertaintyDims = Literal["all", "informative"]
 
 _ACTIVATIONS = {"elu": F.elu, "relu": F.relu, "silu": F.silu}
 
@@ -78,6 +79,13 @@ class ModelConfig:
     shared history, the GRU runs on E x B inputs per forecast step, as RWM-U's training loss does), so the members'
     trajectories separate and their disagreement compounds with the horizon. Ignored for
     ``backbone="independent"``, where every member feeds back its own mean anyway."""
+    uncertainty_dims: UncertaintyDims = "all"
+    """State dims every u of this model averages over (truncation, calibration, validation, imagination): ``all``
+    D (the paper's mean over D), or ``informative``, the dims the loss uses: all but those held constant
+    (:attr:`WorldModel.fixed_dims`, ``data.constant_dims: passthrough``; Ant-v5's 24 always-zero contact forces).
+    The members agree exactly on a held dim, so ``all`` is ``informative`` times (informative dims) / D: the same
+    truncation decisions against a threshold calibrated the same way, on another scale. Thresholds are kept per
+    setting (:func:`worldmodel.thresholds.estimator_key`)."""
 
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -221,6 +229,12 @@ class WorldModel(nn.Module):
         self.fixed_dims.zero_()
         if dims:
             self.fixed_dims[torch.as_tensor(dims, dtype=torch.long)] = True
+
+    @property
+    def uncertainty_dims(self) -> Tensor | None:
+        """(D,) bool mask of the state dims u averages over (``ModelConfig.uncertainty_dims``): the informative dims
+        (not :attr:`fixed_dims`, the dims the loss uses), or None for all D. Every consumer of u passes it."""
+        return ~self.fixed_dims if self.config.uncertainty_dims == "informative" else None
 
     def initial_hidden(self, batch: int, device: torch.device | str | None = None) -> Tensor:
         """Zero hidden state: (layers, B, H) for a shared backbone, (E, layers, B, H) for independent ones."""

@@ -126,7 +126,7 @@ def measure_batch_uncertainty(model: WorldModel, windows: WindowData, step: int,
 
     def on_step(forecast_step: int, prediction: Prediction, _: int) -> None:
         if forecast_step == step:
-            values.append(batch_uncertainty(uncertainty_per_sample(prediction, estimator)))
+            values.append(batch_uncertainty(uncertainty_per_sample(prediction, estimator, model.uncertainty_dims)))
 
     device = next(model.parameters()).device
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):

@@ -82,7 +82,9 @@ def autoregressive_rollout(
             on_step(step, prediction, target_row)
         stats.executed_steps = step
         wanted = schedule is not None and schedule.wants_uncertainty(step)
-        uncertainty = batch_uncertainty(epistemic(prediction)).detach() if wanted or record_uncertainty else None
+        uncertainty = None
+        if wanted or record_uncertainty:
+            uncertainty = batch_uncertainty(epistemic(prediction, model.uncertainty_dims)).detach()
         if record_uncertainty:
             recorded.append(uncertainty)
         if wanted and reduce_batch_mean is not None:

@@ -57,10 +57,13 @@ _Dumper.add_representer(list, _represent_list)
 
 
 def estimator_key(model: ModelConfig) -> str:
-    """Name under which an estimator's thresholds are stored (``ensemble``, ``mc_dropout_p0.8``)."""
+    """Name under which an estimator's thresholds are stored (``ensemble``, ``mc_dropout_p0.8``, and with
+    ``model.uncertainty_dims: informative``, whose u is on another scale, ``ensemble_informative``)."""
     if model.kind == "mc_dropout":
-        return f"mc_dropout_p{model.dropout:g}"
-    return "ensemble" if model.backbone == "shared" else f"ensemble_{model.backbone}"
+        key = f"mc_dropout_p{model.dropout:g}"
+    else:
+        key = "ensemble" if model.backbone == "shared" else f"ensemble_{model.backbone}"
+    return key if model.uncertainty_dims == "all" else f"{key}_{model.uncertainty_dims}"
 
 
 def dataset_id(dataset: TrajectoryDataset) -> str:

@@ -4,7 +4,10 @@ Members are ensemble heads or MC-Dropout passes; both arrive as ``(E, B, D)``, s
 The reductions are defined here once and used everywhere (trainer truncation, metrics, imagination penalty):
 
 - over members: *population* variance (``unbiased=False``, divide by E), the spread of the E means themselves;
-- over state dims: the **mean** over D (so thresholds do not scale with the state dimension);
+- over state dims: the **mean** over D (so thresholds do not scale with the state dimension), or over the dims a
+  ``dims`` mask selects: a model with ``model.uncertainty_dims: informative`` passes its
+  :attr:`~worldmodel.model.WorldModel.uncertainty_dims`, the dims its loss uses (:func:`mean_over_dims`, the
+  reduction the losses use too);
 - over the batch: the **mean** over B (:func:`batch_uncertainty`), the quantity adaptive truncation tests
   against its threshold T.
 
@@ -28,11 +31,18 @@ Estimator = Literal["disagreement", "max_std"]
 
 UNITS: dict[str, str] = {
     "disagreement": "population variance over the E members of the normalized (z-scored) predicted means, mean over "
-    "the D state dims, per sample (z-units^2)",
-    "max_std": "max over the E members of the Euclidean norm over the D state dims of the predicted std, per sample "
-    "(z-units)",
+    "the D state dims (the informative ones where model.uncertainty_dims is informative), per sample (z-units^2)",
+    "max_std": "max over the E members of the Euclidean norm over the D state dims (the informative ones where "
+    "model.uncertainty_dims is informative) of the predicted std, per sample (z-units)",
 }
 """What each estimator measures and in which units (recorded with every u)."""
+
+
+def mean_over_dims(values: Tensor, dims: Tensor | None = None) -> Tensor:
+    """(..., D) -> (...): mean over the state dims the (D,) bool mask ``dims`` selects (all D when None)."""
+    if dims is None:
+        return values.mean(dim=-1)
+    return (values * dims).sum(dim=-1) / dims.sum().clamp_min(1)
 
 
 def epistemic_per_dim(prediction: Prediction) -> Tensor:
@@ -50,9 +60,10 @@ def epistemic_per_dim(prediction: Prediction) -> Tensor:
     return (means - means.mean(dim=0)).square().mean(dim=0)
 
 
-def epistemic(prediction: Prediction) -> Tensor:
-    """Disagreement of the members: :func:`epistemic_per_dim` averaged over the D state dims, (B,)."""
-    return epistemic_per_dim(prediction).mean(dim=-1)
+def epistemic(prediction: Prediction, dims: Tensor | None = None) -> Tensor:
+    """Disagreement of the members: :func:`epistemic_per_dim` averaged over the state dims (all D, or the (D,) bool
+    mask ``dims``), (B,)."""
+    return mean_over_dims(epistemic_per_dim(prediction), dims)
 
 
 def aleatoric(prediction: Prediction) -> Tensor:
@@ -69,23 +80,27 @@ def batch_uncertainty(uncertainty: Tensor) -> Tensor:
     return uncertainty.mean()
 
 
-def max_predicted_std(prediction: Prediction) -> Tensor:
-    """MOPO penalty: max over members of the Euclidean norm over D of the predicted std.
+def max_predicted_std(prediction: Prediction, dims: Tensor | None = None) -> Tensor:
+    """MOPO penalty: max over members of the Euclidean norm over the state dims (all D, or the (D,) bool mask
+    ``dims``) of the predicted std.
 
     Returns:
         (B,).
     """
-    return torch.linalg.vector_norm(torch.exp(prediction.log_std), dim=-1).amax(dim=0)
+    std = torch.exp(prediction.log_std)
+    return torch.linalg.vector_norm(std if dims is None else std * dims, dim=-1).amax(dim=0)
 
 
-def uncertainty_per_sample(prediction: Prediction, estimator: Estimator) -> Tensor:
+def uncertainty_per_sample(prediction: Prediction, estimator: Estimator, dims: Tensor | None = None) -> Tensor:
     """The estimator's u of every sample: :func:`epistemic` or :func:`max_predicted_std`.
 
     Args:
         prediction: Members (E, B, D).
         estimator: ``disagreement`` or ``max_std``.
+        dims: (D,) bool mask of the state dims u is taken over (the model's
+            :attr:`~worldmodel.model.WorldModel.uncertainty_dims`); None: all D.
 
     Returns:
         (B,).
     """
-    return (epistemic if estimator == "disagreement" else max_predicted_std)(prediction)
+    return (epistemic if estimator == "disagreement" else max_predicted_std)(prediction, dims)

@@ -32,11 +32,13 @@ NUM_ENVS = 8
 
 def small_step_model(world_model: LoadedWorldModel, **changes: object) -> LoadedWorldModel:
     """A random-weight model of the given architecture whose residuals are scaled by 0.1, so that 6 imagined steps
-    stay near the real start states (no task terminations) while the members still disagree."""
+    stay near the real start states (no task terminations) while the members still disagree; the data's constant dims
+    (Ant-v5's 24 always-zero contact forces) held, as the trainer holds them."""
     torch.manual_seed(0)
     meta = world_model.meta
     config = dataclasses.replace(world_model.model.config, **changes)
     model = WorldModel(config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination).eval()
+    model.fix_dims(world_model.normalizer.constant_state_dims)
     with torch.no_grad():
         model.head[-1].weight.mul_(0.1)
     loaded = copy.copy(world_model)
@@ -63,7 +65,7 @@ def trainer_u(loaded: LoadedWorldModel, spans, actions: torch.Tensor, history: i
         loaded.normalizer.normalize_actions(actions),
         history,
         STEPS,
-        on_step=lambda step, prediction, row: per_window.append(epistemic(prediction)),
+        on_step=lambda step, prediction, row: per_window.append(epistemic(prediction, loaded.model.uncertainty_dims)),
         record_uncertainty=True,
     )
     return torch.stack(per_window), torch.tensor(stats.batch_uncertainty)
@@ -98,6 +100,7 @@ def imagined_u(loaded: LoadedWorldModel, task, train_windows, spans, actions: to
         ({"feedback": "per_head"}, "mean", "member_streams"),
         ({"backbone": "independent"}, "random_head", "member_streams"),
         ({"feedback": "mean"}, "mean", "one_stream"),
+        ({"feedback": "per_head", "uncertainty_dims": "informative"}, "random_head", "member_streams"),
     ],
 )
 def test_imagined_u_is_the_trainers_u(world_model, task, train_windows, changes, prediction, rollout_state) -> None:
@@ -113,6 +116,21 @@ def test_imagined_u_is_the_trainers_u(world_model, task, train_windows, changes,
     torch.testing.assert_close(got_batch, expected_batch, rtol=1e-4, atol=1e-10)
     torch.testing.assert_close(got.mean(dim=1), got_batch)  # the logged u is the batch mean of the per-env u
     assert (got[1:] > 0).all()
+
+
+def test_informative_u_leaves_the_always_zero_dims_out(world_model, task, train_windows) -> None:
+    # Ant-v5's 105 dims hold contact forces that are always zero (24 in the quick data; more in this tiny one): held
+    # constant, the members agree on them exactly, so u over all D dims is u over the I others times I / D, the
+    # same curve on another scale.
+    held, dims = len(world_model.normalizer.constant_state_dims), world_model.meta.state_dim
+    assert held >= 24 and dims == 105
+    spans, actions = same_inputs(train_windows, task)
+    everything, _ = trainer_u(small_step_model(world_model), spans, actions, train_windows.history)
+    informative, _ = trainer_u(
+        small_step_model(world_model, uncertainty_dims="informative"), spans, actions, train_windows.history
+    )
+    torch.testing.assert_close(informative * (dims - held) / dims, everything)
+    assert (informative[1:] > everything[1:]).all()
 
 
 def test_per_head_u_is_not_the_shared_input_u(world_model, task, train_windows) -> None:
