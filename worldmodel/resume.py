@@ -1,7 +1,8 @@
 """Exact resume of a world-model training run: whether a checkpoint may continue it, and the RNG state it carries.
 
 A run continues from a checkpoint only when the checkpoint was written for the same dataset layout and data,
-the same config up to :data:`~worldmodel.train_config.RESUMABLE_CHANGES` and the same resolved schedule. With
+the same config up to :data:`~worldmodel.train_config.RESUMABLE_CHANGES` and the same resolved schedule; a key the
+schema gained since the checkpoint was written counts at its default (which keeps what the code did before). With
 the RNG states restored (the minibatch generator, torch's CPU and CUDA generators), the resumed run draws what
 the uninterrupted one would have drawn.
 """
@@ -14,7 +15,7 @@ from typing import Any
 import torch
 
 from worldmodel.checkpoint import check_checkpoint_fits
-from worldmodel.config import changed_keys, to_dict
+from worldmodel.config import changed_keys, from_dict, to_dict
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.errors import ConfigError
 from worldmodel.horizon import TruncationConfig
@@ -47,7 +48,8 @@ def check_resumable(
             (keys named) or with a different resolved schedule.
     """
     check_checkpoint_fits(state, dataset.meta, str(path))
-    changed = changed_keys(state["config"], to_dict(config), RESUMABLE_CHANGES)
+    saved = to_dict(from_dict(TrainConfig, state["config"], f"{path}: config"))  # keys added since: their defaults
+    changed = changed_keys(saved, to_dict(config), RESUMABLE_CHANGES)
     if changed:
         raise ConfigError(
             f"{path} was written with a different config (changed: {changed}); "
@@ -59,7 +61,8 @@ def check_resumable(
             f"{path} was trained on {state['data_counts']} of {config.data.path} but it now holds {counts}; "
             "the split and normalization would change, so start a new run_dir"
         )
-    resolved = changed_keys(state["resolved_schedule"], to_dict(resolved_schedule), ("iterations",))
+    saved_schedule = to_dict(from_dict(TruncationConfig, state["resolved_schedule"], f"{path}: resolved_schedule"))
+    resolved = changed_keys(saved_schedule, to_dict(resolved_schedule), ("iterations",))
     if resolved:
         raise ConfigError(
             f"{path}: the schedule it trained with differs in {resolved} (e.g. an edited threshold_file); "

@@ -181,6 +181,23 @@ def test_resume_continues_as_if_never_stopped(dataset_path: Path, tmp_path: Path
     assert resumed.cumulative_flops == straight.cumulative_flops
 
 
+def test_resume_counts_keys_added_since_at_their_defaults(dataset_path: Path, tmp_path: Path) -> None:
+    # A checkpoint written before model.uncertainty_dims and truncation.alpha existed resumes under the defaults,
+    # which keep what the code did then; another value than the default is still a change.
+    config = ("truncation.mode=adaptive", "truncation.threshold=0.01")
+    path = tmp_path / "run" / "checkpoint.pt"
+    Trainer(tiny_config(dataset_path, tmp_path / "run", *config)).save_checkpoint(path)
+    state = torch.load(path, weights_only=True)
+    del state["config"]["model"]["uncertainty_dims"], state["config"]["truncation"]["alpha"]
+    del state["resolved_schedule"]["alpha"]
+    torch.save(state, path)
+    assert Trainer(tiny_config(dataset_path, tmp_path / "run", *config)).resume_if_possible()
+    with pytest.raises(ConfigError, match=r"changed: \['model.uncertainty_dims'\]"):
+        Trainer(
+            tiny_config(dataset_path, tmp_path / "run", *config, "model.uncertainty_dims=informative")
+        ).resume_if_possible()
+
+
 def test_resume_refuses_a_dataset_that_grew(tmp_path: Path) -> None:
     data = write_linear_dataset(tmp_path / "data", segments=12)
     Trainer(tiny_config(data, tmp_path / "run")).save_checkpoint(tmp_path / "run" / "checkpoint.pt")
