@@ -143,7 +143,10 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     _outputs(args, output=config.output, run_dir=config.run_dir)
     with Progress("calibrate") as progress:
         entry = calibrate(config, progress=progress.update)
-    print(json.dumps({"output": config.output, "thresholds": entry["thresholds"]}, indent=2))
+    summary = {"output": config.output, "thresholds": entry["thresholds"]}
+    if "conformal" in entry:  # the conformal thresholds with their coverage on held-out validation windows
+        summary["conformal"] = {key: value for key, value in entry["conformal"].items() if key != "per_run"}
+    print(json.dumps(summary, indent=2))
     return 0
 
 
@@ -236,7 +239,7 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.Namespace], int]]] = {
     "tasks": ("the registered tasks (built-in and from the mopo_wm.tasks entry points)", _run_tasks),
     "train-wm": ("train an ensemble world model (fixed, adaptive, scripted or RWM-U schedule)", _run_train_wm),
     "eval-wm": ("per-step, 160-step and per-group RMSE of world models, with plots", _run_eval_wm),
-    "calibrate": ("anchor@k thresholds from warm-up runs, written to a frozen-thresholds YAML", _run_calibrate),
+    "calibrate": ("anchor@k (with alpha=, also conformal) thresholds from warm-up runs, into a YAML", _run_calibrate),
     "train-policy": ("MOPO-PPO: rsl-rl PPO in the world model on r - lambda * u", _run_train_policy),
     "evaluate": (
         "a policy (or a collection's PPO checkpoint) in MuJoCo and in imagination from the same held-out starts",

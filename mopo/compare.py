@@ -235,6 +235,7 @@ def evaluate_cell(cell: Cell, config: TrainConfig, state: dict[str, Any], settin
     rows = load_rows(cell.run_dir, iteration)
     last = rows[-1]
     schedule = state["resolved_schedule"]
+    threshold = state.get("threshold") or {}
     main = [row["world_model/rollout_length"] for row in rows if row.get("world_model/phase") == 2]
     long = evaluation.get("long") or {}
     return {
@@ -248,6 +249,8 @@ def evaluate_cell(cell: Cell, config: TrainConfig, state: dict[str, Any], settin
         "h_max": schedule.get("h_max") or state["config"]["data"]["forecast"],
         "threshold": schedule.get("threshold") if schedule["mode"] == "adaptive" else None,
         "anchor": schedule.get("anchor"),
+        "threshold_rule": threshold.get("rule"),
+        "alpha": threshold.get("alpha"),
         "horizon": len(evaluation["short"]["rmse"]),
         "long_horizon": len(long.get("rmse", [])),
         "rmse_short": evaluation["short"]["rmse_mean"],

@@ -110,11 +110,16 @@ def _warmup_panel(records: list[dict[str, Any]], run: dict[str, list[dict]], hor
         ]
         return (steps, np.median(np.array(table, dtype=float), axis=0)) if table else None
 
-    thresholds = {
-        r["variant"]: (r["threshold"], f"{r['variant']}: threshold {r['threshold']:.3g} (anchor@{r['anchor']})")
-        for r in records
-        if r["threshold"] is not None
-    }
+    thresholds = {r["variant"]: (r["threshold"], _threshold_label(r)) for r in records if r["threshold"] is not None}
     return Panel(
         "forecast step", "epistemic u (train batches)", _by_variant(records, warmup), log_y=True, lines=thresholds
     )
+
+
+def _threshold_label(record: dict[str, Any]) -> str:
+    """``wm_adaptive_quick: threshold 0.0212 (anchor@2)``; a conformal T: ``... (conformal alpha=0.1, step 2)``."""
+    if record.get("threshold_rule") == "conformal":
+        rule = f"conformal alpha={record['alpha']:g}, step {record['anchor']}"
+    else:
+        rule = f"anchor@{record['anchor']}"
+    return f"{record['variant']}: threshold {record['threshold']:.3g} ({rule})"

@@ -5,6 +5,11 @@ forecast step; the run's anchor@k threshold is the median over those iterations 
 (:meth:`Trainer.calibration`). ``mopo calibrate`` trains ``seeds`` runs through the warm-up only, averages
 each anchor's threshold over the runs and writes them into a frozen-thresholds YAML (the paper's Table of
 frozen thresholds is the pattern), keyed by estimator, so adaptive configs can refer to it.
+
+With ``alpha`` it also writes conformal thresholds (:mod:`worldmodel.conformal`): after each warm-up, the model rolls
+out over the validation windows, split by segment into a calibration and a check half; per anchor k, T is the
+ceil((n+1)(1-alpha))-th smallest step-k u of the calibration halves (pooled over the runs), and its empirical
+coverage on the check halves is reported beside the anchor@k thresholds' own coverage there.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from worldmodel.config import load_config, to_dict
+from worldmodel.conformal import HeldOut, anchor_step_uncertainty, conformal_entry, conformal_rank, held_out_split
 from worldmodel.errors import ConfigError
 from worldmodel.io import versions
 from worldmodel.ranges import bounded, check_ranges
@@ -38,6 +44,9 @@ class CalibrateConfig:
     """Independent warm-up runs (seeds 0 .. seeds-1); the paper averages over at least 3."""
     anchors: list[int] = bounded([2, 4, 6, 8], low=1, nonempty=True)
     """Forecast steps k whose thresholds are written as ``anchor@k``."""
+    alpha: float | None = bounded(None, 0, 1, open_low=True, open_high=True, none=True)
+    """Also write the conformal thresholds at this miscoverage (``truncation.threshold: conformal`` reads them), with
+    their empirical coverage on held-out validation windows; null: anchor@k only."""
     output: str = "configs/ant/thresholds.yaml"
     """Frozen-thresholds YAML; other estimators' entries already in it are kept."""
     run_dir: str = "runs/calibrate"
@@ -57,9 +66,14 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
 
     Returns:
         The entry written: thresholds per anchor, their source (task, state layout, dataset), per-run values,
-        the runs' folders and provenance.
+        the runs' folders and provenance; with ``alpha``, the conformal thresholds and their coverage.
+
+    Raises:
+        ConfigError: If the config has no full-horizon warm-up, an anchor exceeds its horizon, or (with ``alpha``)
+            a run's held-out calibration windows are too few for alpha (before any training).
     """
     per_run: list[dict[str, float]] = []
+    held_out: list[HeldOut] = []
     runs = []
     train_config, trainer = None, None
     for seed in range(config.seeds):
@@ -76,6 +90,9 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
         overrides += [f"truncation.iterations={warmup}", "truncation.mode=fixed"]
         train_config = load_config(TrainConfig, config.train_config, overrides)
         trainer = Trainer(train_config, progress=progress)
+        if config.alpha is not None:
+            split = held_out_split(trainer.val_windows, train_config.data.split_seed)
+            conformal_rank(split[0].size, config.alpha)  # too few held-out rollouts: refused before training
         trainer.resume_if_possible()
         trainer.fit()
         thresholds = trainer.calibration()
@@ -84,10 +101,19 @@ def calibrate(config: CalibrateConfig, progress: Callable[[dict[str, Any]], None
             raise ConfigError(f"calibrate: anchors {missing} exceed the warm-up horizon {len(thresholds)}")
         per_run.append({f"anchor@{k}": thresholds[f"anchor@{k}"] for k in config.anchors})
         runs.append(str(run_dir))
+        if config.alpha is not None:  # the model at the end of its warm-up on both held-out halves
+            batch_size = train_config.optim.batch_size
+            calibration, check = (
+                anchor_step_uncertainty(trainer.model, trainer.val_windows, ids, config.anchors, batch_size)
+                for ids in split
+            )
+            held_out.append((calibration, check))
     assert train_config is not None and trainer is not None
     averaged = {key: float(np.mean([run[key] for run in per_run])) for key in per_run[0]}
+    conformal = {} if config.alpha is None else {"conformal": conformal_entry(held_out, averaged, config.alpha)}
     entry = {
         "thresholds": averaged,
+        **conformal,
         "source": dataset_source(trainer.dataset),
         "per_run": per_run,
         "runs": runs,

@@ -1,7 +1,9 @@
 """World-model checkpoints: self-contained files that load into a ready model anywhere.
 
 A checkpoint holds the weights, the model config, the normalizer, the full training config, the dataset
-metadata (task, dims, state layout), the iteration, the optimizer and RNG states and the counters, so
+metadata (task, dims, state layout), the adaptive threshold T with where it came from (``threshold``, a
+:class:`~worldmodel.thresholds.ResolvedThreshold`: anchor@k or conformal with its alpha and n), the iteration, the
+optimizer and RNG states and the counters, so
 that training resumes exactly and downstream code (imagination, evaluation) needs nothing else. All of it is tensors
 and plain data, read weights-only (:mod:`worldmodel.safe_load`).
 """
@@ -57,6 +59,8 @@ class LoadedWorldModel:
         path: Where it was loaded from.
         resolved_schedule: The training schedule with its adaptive threshold T filled in (the checkpoint's
             ``resolved_schedule``), or None when the checkpoint has none.
+        threshold: The adaptive threshold and where it came from (:meth:`ResolvedThreshold.to_dict`: value, rule,
+            file, anchor, alpha, n, coverage), or None (not adaptive, or a checkpoint written before it was recorded).
     """
 
     model: WorldModel
@@ -65,6 +69,7 @@ class LoadedWorldModel:
     config: dict[str, Any]
     path: Path
     resolved_schedule: dict[str, Any] | None = None
+    threshold: dict[str, Any] | None = None
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
@@ -96,7 +101,8 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
         )
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
-    return LoadedWorldModel(model, normalizer, meta, state["config"], path, state.get("resolved_schedule"))
+    schedule, threshold = state.get("resolved_schedule"), state.get("threshold")
+    return LoadedWorldModel(model, normalizer, meta, state["config"], path, schedule, threshold)
 
 
 def check_checkpoint_fits(state: dict[str, Any], meta, where: str) -> None:

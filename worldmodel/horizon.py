@@ -154,15 +154,21 @@ class TruncationConfig:
     """Maximum / full rollout horizon; ``None`` = the data's forecast length (32)."""
     fixed_horizon: int = bounded(32, low=1)
     """``fixed`` mode: main-phase horizon (32 or 8)."""
-    threshold: float | None = bounded(None, low=0, none=True)
+    threshold: float | Literal["conformal"] | None = bounded(None, low=0, none=True, words=("conformal",))
     """``adaptive``: epistemic threshold T (paper Table anchor_thresholds, e.g. 0.1332 for Ant anchor@2); may be
-    set after calibration with :meth:`TrainingSchedule.with_threshold`."""
+    set after calibration with :meth:`TrainingSchedule.with_threshold`. ``null``: T is the anchor@k threshold of
+    ``threshold_file``; ``conformal``: T is its conformal threshold at ``anchor`` and ``alpha`` (the (1 - alpha)
+    split-conformal quantile of the anchor-step u of held-out rollouts, :mod:`worldmodel.conformal`)."""
     threshold_file: str | None = None
-    """``adaptive`` without ``threshold``: a frozen-thresholds YAML written by ``mopo calibrate``; T is its
-    entry for this model's estimator at ``anchor``. The entry must have been calibrated on the task and state
+    """``adaptive`` without a number in ``threshold``: a frozen-thresholds YAML written by ``mopo calibrate``; T is
+    its entry for this model's estimator at ``anchor``. The entry must have been calibrated on the task and state
     layout of ``data.path`` (:func:`worldmodel.thresholds.check_source`)."""
     anchor: int = bounded(2, low=1)
-    """anchor@k of the frozen threshold looked up in ``threshold_file`` (the paper's default is anchor@2)."""
+    """anchor@k of the frozen threshold looked up in ``threshold_file`` (the paper's default is anchor@2); for
+    ``threshold: conformal``, the forecast step k whose u the conformal quantile is of."""
+    alpha: float = bounded(0.1, 0, 1, open_low=True, open_high=True)
+    """``threshold: conformal``: the miscoverage alpha; the file's conformal entry must have been calibrated at this
+    alpha (``mopo calibrate ... alpha=<alpha>``)."""
     scripted_lengths: list[int] = bounded([], low=1)
     """``scripted``: recorded rollout length per absolute iteration (warm-up included)."""
     scripted_from: str | None = None
@@ -274,10 +280,11 @@ class TrainingSchedule:
         elif self._scripted is not None:
             horizon = self._scripted.at(iteration)
         else:
-            if c.threshold is None:
+            if c.threshold is None or isinstance(c.threshold, str):
                 raise ConfigError(
-                    f"adaptive mode reached the main phase at iteration {iteration} without a threshold; set "
-                    "truncation.threshold (e.g. 0.1332 for Ant anchor@2) or calibrate it during warm-up"
+                    f"adaptive mode reached the main phase at iteration {iteration} without a threshold "
+                    f"(truncation.threshold={c.threshold!r} was not resolved); set truncation.threshold (e.g. 0.1332 "
+                    "for Ant anchor@2) or truncation.threshold_file"
                 )
             horizon = Adaptive(c.threshold, c.h_min, self.h_max)
         return IterationPlan(phase, False, horizon)

@@ -38,6 +38,8 @@ class Range:
     """None is accepted (an optional field's "off")."""
     nonempty: bool = False
     """A list field needs at least one item."""
+    words: tuple[str, ...] = ()
+    """Strings accepted besides the numbers (``truncation.threshold: conformal``)."""
 
     def describe(self, integer: bool) -> str:
         """``an integer >= 1``, ``a finite number in (0, 1]``, ``a number >= 0 (inf allowed)``, ``... or null``."""
@@ -52,12 +54,15 @@ class Range:
         else:
             bounds = ""
         extra = " (inf allowed)" if not (integer or self.finite) else ""
-        return f"{kind}{bounds}{extra}{' or null' if self.none else ''}"
+        words = "".join(f", {word!r}" for word in self.words)
+        return f"{kind}{bounds}{extra}{words}{' or null' if self.none else ''}"
 
     def admits(self, value: Any, integer: bool) -> bool:
         """Whether the single value ``value`` lies in this range (and is of the kind)."""
         if value is None:
             return self.none
+        if isinstance(value, str):
+            return value in self.words
         if isinstance(value, bool) or not isinstance(value, int if integer else int | float):
             return False
         if math.isnan(value) or (self.finite and math.isinf(value)):
@@ -95,13 +100,16 @@ def bounded(
     finite: bool = True,
     none: bool = False,
     nonempty: bool = False,
+    words: tuple[str, ...] = (),
 ) -> Any:
     """A dataclass field with ``default`` and its declared :class:`Range` (a list default is copied per instance).
 
     Example: ``gamma: float = bounded(0.99, 0, 1, open_low=True)`` accepts (0, 1];
-    ``hidden_dims: list[int] = bounded([256, 128], low=1, nonempty=True)`` needs widths >= 1.
+    ``hidden_dims: list[int] = bounded([256, 128], low=1, nonempty=True)`` needs widths >= 1;
+    ``threshold: float | Literal["conformal"] | None = bounded(None, low=0, none=True, words=("conformal",))`` also
+    takes the word.
     """
-    declared = Range(low, high, open_low, open_high, finite, none, nonempty)
+    declared = Range(low, high, open_low, open_high, finite, none, nonempty, words)
     metadata = {"range": declared}
     if isinstance(default, list):
         return dataclasses.field(default_factory=lambda: list(default), metadata=metadata)

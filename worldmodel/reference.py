@@ -5,7 +5,8 @@ per step at the uncertainty the world model was calibrated at. u_ref is computed
 the same estimator and the same rollout as the imagination's u (paper, Sec. "Adaptive Rollout Truncation"):
 
 1. ``disagreement`` of a model trained ``truncation.mode=adaptive``: the threshold T its truncation tested (the
-   checkpoint's resolved schedule; anchor@k of a calibration when it came from a thresholds file);
+   checkpoint's ``threshold``; anchor@k or the conformal threshold of a calibration when it came from a thresholds
+   file);
 2. ``disagreement`` otherwise: the validation u at forecast step ``step`` (default 2, the paper's anchor) of the
    run's last validation row in ``metrics.jsonl`` beside the checkpoint;
 3. where neither exists (a model that was not trained by ``mopo train-wm``) and for ``max_std``, which training
@@ -34,6 +35,7 @@ from worldmodel.errors import ConfigError
 from worldmodel.metrics import read_jsonl
 from worldmodel.model import Prediction, WorldModel
 from worldmodel.rollout import autoregressive_rollout
+from worldmodel.thresholds import ResolvedThreshold
 from worldmodel.uncertainty import UNITS, Estimator, batch_uncertainty, uncertainty_per_sample
 
 MEASURE_WINDOWS = 256
@@ -135,14 +137,21 @@ def measure_batch_uncertainty(model: WorldModel, windows: WindowData, step: int,
 
 
 def _calibrated_threshold(loaded: LoadedWorldModel) -> tuple[float, str, str, int | None] | None:
-    """T of an adaptive training schedule (resolved, else as configured), or None."""
+    """T of an adaptive training schedule (as the checkpoint records it, else resolved, else as configured), or
+    None."""
     schedule = loaded.resolved_schedule or loaded.config.get("truncation") or {}
-    if schedule.get("mode") != "adaptive" or schedule.get("threshold") is None:
+    if schedule.get("mode") != "adaptive":
         return None
-    from_file = schedule.get("threshold_file")
-    anchor = int(schedule.get("anchor", 2)) if from_file else None
-    where = f"anchor@{anchor} of {from_file}" if from_file else "truncation.threshold of the training config"
-    return float(schedule["threshold"]), "calibrated_threshold", f"adaptive threshold T ({where})", anchor
+    if loaded.threshold is not None:
+        threshold = ResolvedThreshold(**loaded.threshold)
+    elif isinstance(schedule.get("threshold"), int | float):  # written before checkpoints recorded the threshold
+        file = schedule.get("threshold_file")
+        anchor = int(schedule.get("anchor", 2)) if file else None
+        threshold = ResolvedThreshold(float(schedule["threshold"]), "anchor" if file else "given", file, anchor)
+    else:
+        return None
+    detail = f"adaptive threshold T ({threshold.describe()})"
+    return threshold.value, "calibrated_threshold", detail, threshold.anchor
 
 
 def _validation_value(loaded: LoadedWorldModel, step: int) -> tuple[float, str, str, int] | None:

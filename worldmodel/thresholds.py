@@ -3,7 +3,10 @@
 The file is YAML, one entry per estimator (``ensemble``, ``mc_dropout_p0.8``, ...), each with the averaged
 ``thresholds`` (``anchor@k`` -> T), their ``source`` (task, state layout and dataset they were measured on) and
 how they were measured (runs, versions). ``mopo calibrate`` writes it; a ``train-wm`` config refers to it with
-``truncation.threshold_file`` and ``truncation.anchor``.
+``truncation.threshold_file`` and ``truncation.anchor``. An entry calibrated with ``alpha`` also holds ``conformal``
+thresholds (:func:`worldmodel.conformal.conformal_entry`: alpha, n, per ``anchor@k`` T and its coverage), read with
+``truncation.threshold: conformal`` (:func:`lookup_conformal_threshold`). :class:`ResolvedThreshold` is the T a run
+trains with and where it came from, as its checkpoint records it.
 
 A threshold is an absolute level of one model's uncertainty on one kind of data of one task's state layout, so
 :func:`lookup_threshold` given the training dataset refuses an entry from another task or layout, and warns
@@ -16,9 +19,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import warnings
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -42,6 +47,47 @@ _ID_META_KEYS = ("task", "state_dim", "action_dim", "layout", "contact_dim", "ha
 class ThresholdSourceWarning(UserWarning):
     """Thresholds calibrated on another kind of data of the same task and layout, or whose source or kind is not
     recorded."""
+
+
+CONFORMAL_KEYS = ("alpha", "n", "thresholds", "coverage")
+"""What an entry's ``conformal`` part must hold to be read."""
+
+
+@dataclass(frozen=True)
+class ResolvedThreshold:
+    """The adaptive threshold T a run trains with, and where it came from (the checkpoint's ``threshold``).
+
+    Attributes:
+        value: T.
+        rule: ``given`` (``truncation.threshold`` a number), ``anchor`` (anchor@k of a thresholds file) or
+            ``conformal`` (a thresholds file's conformal threshold at ``anchor`` and ``alpha``).
+        file: The thresholds file (None for ``given``).
+        anchor: k of the anchor step (None for ``given``).
+        alpha: Miscoverage of a conformal T.
+        n: Held-out rollouts a conformal T was computed from.
+        coverage: A conformal T's empirical coverage on the check windows of its calibration.
+    """
+
+    value: float
+    rule: Literal["given", "anchor", "conformal"]
+    file: str | None = None
+    anchor: int | None = None
+    alpha: float | None = None
+    n: int | None = None
+    coverage: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def describe(self) -> str:
+        """``anchor@2 of configs/anymal/thresholds_quick.yaml``, ``conformal alpha=0.1 (n=351, coverage 0.912) at
+        anchor@2 of ...`` or ``truncation.threshold of the training config``."""
+        if self.rule == "given":
+            return "truncation.threshold of the training config"
+        where = f"anchor@{self.anchor} of {self.file}"
+        if self.rule == "anchor":
+            return where
+        return f"conformal alpha={self.alpha:g} (n={self.n}, coverage {self.coverage:.3f} held out) at {where}"
 
 
 class _Dumper(yaml.SafeDumper):
@@ -110,6 +156,8 @@ def write_thresholds(path: str | Path, estimator: str, entry: dict[str, Any]) ->
         "# refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.\n"
         "# kind: its collection config (less where and how it ran), transitions and per-dim state mean and std;\n"
         "# train-wm warns when its dataset is another kind of data (worldmodel/dataset_kind.py).\n"
+        "# conformal (calibrated with alpha): per anchor@k the ceil((n+1)(1-alpha))-th smallest u at step k of n\n"
+        "# held-out rollouts at the end of warm-up; coverage: on held-out windows of other segments (conformal.py).\n"
     )
     text = yaml.dump(table, Dumper=_Dumper, sort_keys=False, allow_unicode=True)
     atomic_write_text(path, header + text)
@@ -147,6 +195,63 @@ def lookup_threshold(path: str | Path, estimator: str, anchor: int, dataset_path
         ConfigError: If the estimator or anchor is not in the file (says what is), or the entry was calibrated
             on another task or state layout.
     """
+    thresholds = _entry(path, estimator, dataset_path).get("thresholds", {})
+    key = f"anchor@{anchor}"
+    if key not in thresholds:
+        raise ConfigError(f"thresholds file {path}: {estimator} has no {key} (has {sorted(thresholds)})")
+    return float(thresholds[key])
+
+
+def lookup_conformal_threshold(
+    path: str | Path, estimator: str, anchor: int, alpha: float, dataset_path: str | Path | None = None
+) -> ResolvedThreshold:
+    """The conformal threshold of ``estimator`` at ``anchor@k`` and ``alpha`` in a thresholds YAML, with its n and
+    coverage.
+
+    Args:
+        path: The thresholds YAML.
+        estimator: :func:`estimator_key` of the model.
+        anchor: k, the forecast step the conformal quantile is of.
+        alpha: The miscoverage the run asks for (``truncation.alpha``); the file's must be the same.
+        dataset_path: As for :func:`lookup_threshold`.
+
+    Raises:
+        ConfigError: If the entry has no conformal thresholds, they were calibrated at another alpha (both named), lack
+            the anchor, or are malformed; or as :func:`lookup_threshold`.
+    """
+    entry = _entry(path, estimator, dataset_path)
+    where = f"thresholds file {path}: {estimator}"
+    conformal = entry.get("conformal")
+    if conformal is None:
+        raise ConfigError(
+            f"{where} has no conformal thresholds; write them with `mopo calibrate --config <calibrate YAML> "
+            f"alpha={alpha:g}` (truncation.threshold: conformal reads them)"
+        )
+    missing = [key for key in CONFORMAL_KEYS if not isinstance(conformal, dict) or key not in conformal]
+    if missing:
+        raise ConfigError(f"{where}: conformal should hold {list(CONFORMAL_KEYS)}, missing {missing}; recalibrate")
+    calibrated = float(conformal["alpha"])
+    if not math.isclose(calibrated, alpha, rel_tol=1e-9):
+        raise ConfigError(
+            f"{where} holds conformal thresholds at alpha={calibrated:g} but truncation.alpha={alpha:g}; "
+            f"set truncation.alpha={calibrated:g} or recalibrate with alpha={alpha:g}"
+        )
+    key = f"anchor@{anchor}"
+    if key not in conformal["thresholds"] or key not in conformal["coverage"]:
+        raise ConfigError(f"{where}: conformal has no {key} (has {sorted(conformal['thresholds'])})")
+    return ResolvedThreshold(
+        float(conformal["thresholds"][key]),
+        "conformal",
+        str(path),
+        anchor,
+        calibrated,
+        int(conformal["n"]),
+        float(conformal["coverage"][key]),
+    )
+
+
+def _entry(path: str | Path, estimator: str, dataset_path: str | Path | None) -> dict[str, Any]:
+    """The entry of ``estimator``, its source checked against the dataset at ``dataset_path`` when given."""
     table = read_thresholds(path)
     if estimator not in table:
         raise ConfigError(
@@ -156,11 +261,7 @@ def lookup_threshold(path: str | Path, estimator: str, anchor: int, dataset_path
     entry = table[estimator]
     if dataset_path is not None:
         check_source(path, estimator, entry, TrajectoryDataset.open(dataset_path, verify=False))
-    thresholds = entry.get("thresholds", {})
-    key = f"anchor@{anchor}"
-    if key not in thresholds:
-        raise ConfigError(f"thresholds file {path}: {estimator} has no {key} (has {sorted(thresholds)})")
-    return float(thresholds[key])
+    return entry
 
 
 def check_source(path: str | Path, estimator: str, entry: dict[str, Any], dataset: TrajectoryDataset) -> None:

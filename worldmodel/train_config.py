@@ -2,7 +2,8 @@
 
 :class:`TrainConfig` nests the data, model, truncation, optimizer, loss and logging sections.
 :func:`resolve_schedule` fills in what the truncation section points at: the adaptive threshold T from a frozen
-thresholds file, or the rollout lengths a scripted run replays from a finished run's ``metrics.jsonl``.
+thresholds file (anchor@k, or its conformal threshold), or the rollout lengths a scripted run replays from a finished
+run's ``metrics.jsonl``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from worldmodel.horizon import TruncationConfig
 from worldmodel.metrics import read_jsonl
 from worldmodel.model import ModelConfig
 from worldmodel.ranges import bounded, check_ranges
-from worldmodel.thresholds import estimator_key, lookup_threshold
+from worldmodel.thresholds import ResolvedThreshold, estimator_key, lookup_conformal_threshold, lookup_threshold
 
 
 @dataclass
@@ -107,15 +108,19 @@ RESUMABLE_CHANGES = ("run_dir", "device", "log.", "truncation.iterations")
 """Config keys that may differ between a checkpoint and the run resuming it."""
 
 
-def resolve_schedule(config: TrainConfig) -> TruncationConfig:
-    """The schedule with what it refers to filled in: the adaptive threshold and a scripted recording.
+def resolve_schedule(config: TrainConfig) -> tuple[TruncationConfig, ResolvedThreshold | None]:
+    """The schedule with what it refers to filled in: the adaptive threshold (a number) and a scripted recording.
+
+    Returns:
+        The resolved schedule, and the adaptive threshold with where it came from (None unless ``adaptive``).
 
     Raises:
         ConfigError: If an adaptive run has no threshold or a scripted run no recording.
     """
-    schedule = config.truncation
-    if schedule.mode == "adaptive" and schedule.threshold is None:
-        schedule = dataclasses.replace(schedule, threshold=resolve_threshold(config))
+    schedule, threshold = config.truncation, None
+    if schedule.mode == "adaptive":
+        threshold = resolve_threshold(config)
+        schedule = dataclasses.replace(schedule, threshold=threshold.value)
     if schedule.mode == "scripted" and not schedule.scripted_lengths:
         if schedule.scripted_from is None:
             raise ConfigError(
@@ -123,7 +128,7 @@ def resolve_schedule(config: TrainConfig) -> TruncationConfig:
                 "truncation.scripted_from=<run folder>"
             )
         schedule = dataclasses.replace(schedule, scripted_lengths=recorded_lengths(schedule.scripted_from))
-    return schedule
+    return schedule, threshold
 
 
 def recorded_lengths(run_dir: str | Path) -> list[int]:
@@ -142,22 +147,32 @@ def recorded_lengths(run_dir: str | Path) -> list[int]:
     return lengths
 
 
-def resolve_threshold(config: TrainConfig) -> float:
-    """The adaptive threshold T: ``truncation.threshold``, else the frozen one in ``truncation.threshold_file``.
+def resolve_threshold(config: TrainConfig) -> ResolvedThreshold:
+    """The adaptive threshold T: ``truncation.threshold`` when it is a number, else the frozen one in
+    ``truncation.threshold_file``: anchor@k, or with ``threshold: conformal`` its conformal threshold at ``anchor``
+    and ``alpha``.
 
     The file's entry must come from the task and state layout of ``data.path`` (a warning where only the
     dataset differs; see :func:`~worldmodel.thresholds.check_source`).
 
     Raises:
-        ConfigError: If neither is set, the file lacks this estimator's anchor, or it was calibrated on another
-            task or state layout.
+        ConfigError: If neither is set, the file lacks this estimator's anchor (or conformal thresholds at this
+            alpha), or it was calibrated on another task or state layout.
     """
     schedule = config.truncation
-    if schedule.threshold is not None:
-        return schedule.threshold
-    if schedule.threshold_file is None:
+    if schedule.threshold is not None and schedule.threshold != "conformal":
+        return ResolvedThreshold(float(schedule.threshold), "given")
+    file, estimator, anchor = schedule.threshold_file, estimator_key(config.model), schedule.anchor
+    if file is None and schedule.threshold == "conformal":
+        raise ConfigError(
+            "truncation.threshold=conformal reads T from truncation.threshold_file, which is not set; set it to the "
+            f"thresholds YAML written by `mopo calibrate ... alpha={schedule.alpha:g}`"
+        )
+    if file is None:
         raise ConfigError(
             "truncation.mode=adaptive needs a threshold T: set truncation.threshold=<value> or "
             "truncation.threshold_file=<thresholds.yaml written by mopo calibrate> (with truncation.anchor=k)"
         )
-    return lookup_threshold(schedule.threshold_file, estimator_key(config.model), schedule.anchor, config.data.path)
+    if schedule.threshold == "conformal":
+        return lookup_conformal_threshold(file, estimator, anchor, schedule.alpha, config.data.path)
+    return ResolvedThreshold(lookup_threshold(file, estimator, anchor, config.data.path), "anchor", file, anchor)

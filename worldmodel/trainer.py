@@ -96,7 +96,8 @@ class Trainer:
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay
         )
-        self.schedule = TrainingSchedule(resolve_schedule(config), config.data.forecast, estimator_key(config.model))
+        resolved, self.threshold = resolve_schedule(config)
+        self.schedule = TrainingSchedule(resolved, config.data.forecast, estimator_key(config.model))
         self.bootstrap_counts = bootstrap_counts(
             self.config.seed, self.model.num_members, self.train_windows.num_windows, self.device
         )
@@ -299,6 +300,7 @@ class Trainer:
             "normalizer": self.normalizer.state_dict(),
             "data_counts": data_counts(self.dataset),
             "resolved_schedule": to_dict(self.schedule.config),
+            "threshold": None if self.threshold is None else self.threshold.to_dict(),
             "dataset_meta": dataclasses.asdict(self.dataset.meta),
             "iteration": self.iteration,
             "optimizer": self.optimizer.state_dict(),
