@@ -67,7 +67,8 @@ class Adaptive(HorizonSchedule):
     """Stops after the first step i with ``i >= h_min`` and ``u_i >= threshold``; never goes past ``h_max``.
 
     Args:
-        threshold: Absolute epistemic threshold T (anchor@k calibration, paper Table anchor_thresholds).
+        threshold: Absolute epistemic threshold T (anchor@k calibration, paper Table anchor_thresholds, or the
+            conformal quantile of :mod:`worldmodel.conformal`).
         h_min: Steps always taken (gradients flow through at least h_min steps); the paper uses 4.
         h_max: Maximum rollout length (32).
     """

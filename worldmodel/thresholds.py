@@ -80,14 +80,14 @@ class ResolvedThreshold:
         return asdict(self)
 
     def describe(self) -> str:
-        """``anchor@2 of configs/anymal/thresholds_quick.yaml``, ``conformal alpha=0.1 (n=351, coverage 0.912) at
-        anchor@2 of ...`` or ``truncation.threshold of the training config``."""
+        """``anchor@2 of configs/anymal/thresholds_quick.yaml``, ``conformal alpha=0.1 at anchor@2 of ..., n=116,
+        held-out coverage 0.924`` or ``truncation.threshold of the training config``."""
         if self.rule == "given":
             return "truncation.threshold of the training config"
         where = f"anchor@{self.anchor} of {self.file}"
         if self.rule == "anchor":
             return where
-        return f"conformal alpha={self.alpha:g} (n={self.n}, coverage {self.coverage:.3f} held out) at {where}"
+        return f"conformal alpha={self.alpha:g} at {where}, n={self.n}, held-out coverage {self.coverage:.3f}"
 
 
 class _Dumper(yaml.SafeDumper):

@@ -202,7 +202,7 @@ def test_a_conformal_run_trains_with_that_threshold_and_records_it(
     assert loaded.resolved_schedule["threshold"] == resolved.value
     reference = reference_uncertainty(loaded)
     assert reference.value == resolved.value and reference.forecast_step == 2
-    assert f"conformal alpha={ALPHA:g} (n=36, coverage" in reference.detail and str(path) in reference.detail
+    assert f"conformal alpha={ALPHA:g} at anchor@2 of {path}, n=36, held-out coverage" in reference.detail
     assert Trainer(conformal_config(data, tmp_path / "run", path)).resume_if_possible()
 
 
@@ -220,6 +220,10 @@ def test_conformal_settings_are_checked_in_one_line(data: Path, calibrated: tupl
     for overrides, message in (
         (("truncation.threshold=conformally",), r"truncation.threshold: 'conformally' fits none of"),
         (("truncation.alpha=1",), r"truncation.alpha must be a finite number in \(0, 1\), got 1"),
+        (
+            ("truncation.threshold=-1",),
+            r"truncation.threshold must be a finite number >= 0, 'conformal' or null, got -1",
+        ),
     ):
         with pytest.raises(ConfigError, match=message):
             conformal_config(data, tmp_path / "run", path, *overrides)
