@@ -38,6 +38,7 @@ from envs.stepping import GymStepper, TaskStepper
 from envs.task import Task, check_dataset_fits, task_class
 from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig, without_events
+from mopo.penalty import UncertaintyPenalty
 from mopo.starts import data_state_bounds
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.config import from_dict, replace
@@ -217,6 +218,8 @@ class WorldModelBackend:
         windows: Windows whose segments the env draws from after a termination (those steps are masked).
         state_bounds: Raw (low, high) (D,) of the training states for the range check.
         num_envs: N.
+        penalty: The penalty resolved on the training split (:func:`~mopo.penalty.resolve_penalty`); None resolves
+            it on ``windows``, which must then be the training split.
     """
 
     name = "world_model"
@@ -229,9 +232,10 @@ class WorldModelBackend:
         windows: WindowData,
         state_bounds: tuple[np.ndarray, np.ndarray],
         num_envs: int,
+        penalty: UncertaintyPenalty | None = None,
     ) -> None:
         self.config = without_events(replace(config, num_envs=num_envs))
-        self.env = ImaginationEnv(self.config, world_model, task, windows, state_bounds)
+        self.env = ImaginationEnv(self.config, world_model, task, windows, state_bounds, penalty)
         self.num_envs = num_envs
         self.device = self.env.device
 

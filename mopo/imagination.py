@@ -89,10 +89,11 @@ class ImaginationEnv(VecEnv):
         config: The imagined environment.
         world_model: A loaded world model (model, normalizer, dataset metadata); the model is moved to the device.
         task: The task whose reward, termination and policy observation are used; must match the model's data.
-        windows: Windows of the split whose segments give the start histories (their dataset and normalizer);
-            u_ref is measured on them when the world model records none.
+        windows: Windows of the split whose segments give the start histories (their dataset and normalizer).
         state_bounds: Raw per-dim (low, high) (D,) of the training states for the range check; None computes
             them from ``windows``' segments (pass the train split's when starting from validation segments).
+        penalty: The penalty, resolved on the training split (:func:`~mopo.penalty.resolve_penalty`); None resolves
+            it on ``windows``, which must then be the training split.
 
     Attributes:
         state: Raw observed state of every env. Shape: (N, D).
@@ -116,6 +117,7 @@ class ImaginationEnv(VecEnv):
         task: Task,
         windows: WindowData,
         state_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        penalty: UncertaintyPenalty | None = None,
     ) -> None:
         check_compatible(config, world_model, task)
         self.config, self.task, self.world_model, self.windows = config, task, world_model, windows
@@ -125,7 +127,9 @@ class ImaginationEnv(VecEnv):
         self.num_envs, self.num_actions = config.num_envs, task.action_dim
         self.max_episode_length = config.episode_length
         self.num_members = self.model.num_members
-        self.penalty: UncertaintyPenalty = resolve_penalty(config, world_model, windows)
+        if penalty is None:
+            penalty = resolve_penalty(config, world_model, windows)
+        self.penalty: UncertaintyPenalty = penalty
         bound = self.penalty.max_uncertainty
         rejected_uncertainty = bound if math.isfinite(bound) else 0.0
 

@@ -45,13 +45,14 @@ class ImaginationConfig:
     """lambda of the penalized reward (>= 0; 0 = no penalty); see ``penalty``."""
     penalty: PenaltyMode = "normalized"
     """``normalized``: ``r - lambda * u / u_ref``, u_ref the world model's reference uncertainty
-    (:func:`worldmodel.reference.reference_uncertainty`), so lambda = 1 costs one reward unit per step at the
-    calibrated uncertainty; ``reward_scaled``: ``r - lambda * r_scale * u / u_ref``, r_scale the std of the data's
-    per-step reward, so lambda = 1 costs one typical reward change per step at the calibrated uncertainty
+    (:func:`worldmodel.reference.reference_uncertainty`: the final model's mean u at ``reference_step`` over the
+    training windows), so lambda = 1 costs one reward unit per step at u = u_ref; ``reward_scaled``:
+    ``r - lambda * r_scale * u / u_ref``, r_scale the std of the training data's per-step reward, so lambda = 1
+    costs one typical reward change per step at u = u_ref
     (:mod:`mopo.penalty` says why); ``raw``: ``r - lambda * u`` (lambda then carries the units of u)."""
     reference_step: int = bounded(2, low=1)
-    """Forecast step of u_ref when it is a validation or measured value (not a calibrated threshold T); 2 is the
-    paper's anchor."""
+    """Forecast step k of u_ref, the final model's mean u at step k over the training windows, for every model type
+    (:data:`worldmodel.reference.DEFINITION`); 2 is the paper's anchor."""
     max_penalty_ratio: float = bounded(MAX_PENALTY_RATIO, low=0, open_low=True)
     """u enters the penalty clipped at ``max_penalty_ratio * u_ref`` (:mod:`mopo.penalty` says why 100), so PPO never
     sees an unbounded reward from a model whose predictions explode."""

@@ -6,6 +6,7 @@ from envs.task import Task, make_task
 from mopo.dynamics import load_imagination_data
 from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
+from mopo.penalty import resolve_penalty
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.io import resolve_device
 
@@ -15,7 +16,8 @@ def make_imagination_env(
 ) -> ImaginationEnv:
     """An :class:`ImaginationEnv` on the world model's own dataset and split (from its training config).
 
-    Start histories come from ``config.start_split``; the range check always uses the training split's states.
+    Start histories come from ``config.start_split``; the range check and the penalty always use the training
+    split's.
 
     Args:
         config: The imagined environment.
@@ -29,4 +31,6 @@ def make_imagination_env(
     """
     data = load_imagination_data(world_model, resolve_device(config.device), data_path)
     windows = data.train if config.start_split == "train" else data.val
-    return ImaginationEnv(config, world_model, task or make_task(world_model.meta.task), windows, data.state_bounds)
+    penalty = resolve_penalty(config, world_model, data.train)  # whatever split the starts come from
+    task = task or make_task(world_model.meta.task)
+    return ImaginationEnv(config, world_model, task, windows, data.state_bounds, penalty)

@@ -5,27 +5,30 @@ the evaluator (``mopo/sim_evaluator.py``) from every imagined return, both throu
 
 - u (N,) is the per-env uncertainty of one imagined step, :func:`worldmodel.uncertainty.uncertainty_per_sample`
   of the model's own rollout state, so it is the quantity the trainer's truncation and calibration measure;
-- u_ref is :func:`worldmodel.reference.reference_uncertainty` of the world model (its calibrated threshold T,
-  else its validation u at ``reference_step``, else measured), in the same units as u;
+- u_ref is :func:`worldmodel.reference.reference_uncertainty` of the world model: one definition for every model
+  type and estimator, the mean u at forecast step ``reference_step`` (2) of the final model's own rollout over
+  training-split windows (:data:`worldmodel.reference.DEFINITION`), stored in the checkpoint when training ends;
+- both u_ref and r_scale are resolved on the **training** split, in PPO's imagination, in the offline selection and in
+  every evaluation (:func:`resolve_penalty` takes the training windows, whatever split the starts come from), so the
+  penalized return an evaluation reports is the objective PPO maximized;
 - ``normalized`` (default): ``penalty = lambda * u / u_ref``: dimensionless, lambda = 1 costs one reward unit per
-  step at the calibrated uncertainty. ``raw``: ``penalty = lambda * u`` (lambda in reward per unit of u).
+  step at u = u_ref. ``raw``: ``penalty = lambda * u`` (lambda in reward per unit of u).
 - ``reward_scaled``: ``penalty = lambda * r_scale * u / u_ref``, r_scale the standard deviation of the per-step
   reward over the training segments of the data (:func:`reward_scale`), so lambda = 1 costs one typical reward
-  change per step at the calibrated uncertainty, whatever the task's reward units. ``normalized`` charges one
+  change per step at u = u_ref, whatever the task's reward units. ``normalized`` charges one
   reward unit, which is the size of Ant's per-step reward (about 1) but 50 to 300 times ANYmal-D's (rewards of a
   few 1e-3 per step, dt-scaled terms): measured, ANYmal's penalized returns were -245 to -1767 against returns
   near 0 (RESULTS.md, claim 14).
 
-MOPO's ``max_std`` estimator is normalized consistently: there is no recorded max_std of training, so its u_ref
-is measured on the world model's windows with the same rollout and at the same forecast step as a measured
-disagreement u_ref (:func:`worldmodel.reference.measure_batch_uncertainty`).
+MOPO's ``max_std`` estimator is normalized consistently: its u_ref is the same definition with the ``max_std``
+estimator, measured in the same rollout (:func:`worldmodel.reference.measure_reference`).
 
 The penalty is bounded: u enters it clipped at ``max_penalty_ratio * u_ref`` (:data:`MAX_PENALTY_RATIO` = 100 by
 default), so one step costs at most ``lambda * max_penalty_ratio`` (normalized). 100 because honest rollouts stay
-far below it (the trainer's truncation stops at u = T, ratio 1, and uncertainty time-outs use kappa of a few), while
+far below it (uncertainty time-outs use kappa of a few), while
 a world model whose predictions explode (finite, but 1e30 apart) would otherwise hand PPO penalties of 1e33 whose
-returns and value targets swamp every other signal. A step at the bound is still 100x worse than one at the
-calibrated uncertainty, so the ordering PPO learns from is kept. Without u_ref (a raw penalty where none could be
+returns and value targets swamp every other signal. A step at the bound is still 100x worse than one at
+u_ref, so the ordering PPO learns from is kept. Without u_ref (a raw penalty where none could be
 found) u is not clipped.
 
 Uncertainty truncation (``truncate_kappa`` = kappa) ends an imagined episode as a time-out at the first step
@@ -158,16 +161,17 @@ class UncertaintyPenalty:
 
 
 def resolve_penalty(
-    config: ImaginationConfig, world_model: LoadedWorldModel, windows: WindowData | None = None
+    config: ImaginationConfig, world_model: LoadedWorldModel, train_windows: WindowData | None = None
 ) -> UncertaintyPenalty:
-    """The penalty of an imagination config on a world model (u_ref looked up or measured on ``windows``).
+    """The penalty of an imagination config on a world model: u_ref from the checkpoint (else measured on
+    ``train_windows``) and r_scale from ``train_windows``, which must be the training split (module docstring).
 
     Raises:
         ConfigError: If u_ref is needed and cannot be found (:func:`~worldmodel.reference.reference_uncertainty`).
     """
     needs_reference = config.penalty != "raw" or config.truncate_kappa is not None
     try:
-        reference = reference_uncertainty(world_model, config.uncertainty, config.reference_step, windows)
+        reference = reference_uncertainty(world_model, config.uncertainty, config.reference_step, train_windows)
     except ConfigError:
         if needs_reference:
             raise
@@ -179,7 +183,7 @@ def resolve_penalty(
         reference,
         config.truncate_kappa,
         config.max_penalty_ratio,
-        reward_scale(windows) if config.penalty == "reward_scaled" else None,
+        reward_scale(train_windows) if config.penalty == "reward_scaled" else None,
     )
 
 

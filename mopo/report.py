@@ -28,13 +28,12 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from mopo.episode_figures import sweep_episode_figure
+from mopo.lambda_rule import criterion_prediction, pick_offline, pick_simulated
 from mopo.sweep_summary import (
     behaviour_note,
     cell_row,
     iteration_curves,
     markdown_table,
-    pick_offline,
-    pick_simulated,
     separation_iteration,
     summarize,
     verdict,
@@ -57,6 +56,7 @@ COLUMNS = (
     "behaviour_return",
     "improvement",
     "offline_return",
+    "confident_return",
     "selected_iteration",
     "hindsight_iteration",
     "regret",
@@ -83,10 +83,13 @@ def sweep_decision(cells: list[dict[str, Any]]) -> dict[str, Any]:
         for key, c in curves.items()
     }
     offline, simulated = pick_offline(summary), pick_simulated(summary)
+    prediction = criterion_prediction(summary)
+    recommended = offline is not None and prediction["predicts"]  # no recommendation from a criterion that fails
     return {
         "summary": summary,
         "separation": separation,
-        "offline_pick": None if offline is None else (offline["penalty_lambda"], offline["truncate_kappa"]),
+        "criterion_prediction": prediction,
+        "offline_pick": (offline["penalty_lambda"], offline["truncate_kappa"]) if recommended else None,
         "simulator_pick": None if simulated is None else (simulated["penalty_lambda"], simulated["truncate_kappa"]),
         "verdict": verdict(summary),
     }

@@ -19,10 +19,15 @@ The score (:class:`CandidateScorer`, criterion :data:`CRITERION`) is the **penal
   end in an iteration (biased towards early terminations, NaN when none ended);
 - it costs one world-model rollout of ``selection_starts x horizon`` steps per candidate, small against training.
 
+The score also holds the **confident return** (:func:`confident_return`), the criterion of the offline λ rule
+across a sweep (:mod:`mopo.lambda_rule`): the penalized return is the right criterion between checkpoints of one
+run (one λ), but across runs it falls with λ by construction.
+
 The training split is used because the validation starts are the simulator evaluation's: nothing the simulator
-sees enters the choice. :func:`hindsight` reads the candidates' simulator evaluations (``sim_eval/``, held-out
-``val`` starts) only afterwards, to show what the offline choice cost: ``regret`` = best simulated return over the
-candidates - the selected candidate's simulated return (>= 0).
+sees enters the choice. The penalty is the imagination's, resolved on the training split as in PPO and in the
+simulator evaluation (:func:`mopo.penalty.resolve_penalty`). :func:`hindsight` reads the candidates' simulator
+evaluations (``sim_eval/``, held-out ``val`` starts) only afterwards, to show what the offline choice cost:
+``regret`` = best simulated return over the candidates - the selected candidate's simulated return (>= 0).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import torch
 from torch import nn
 
 from envs.task import Task
+from mopo.backend_comparison import Rollout
 from mopo.dynamics import ImaginationData, WorldModelBackend
 from mopo.imagination_config import ImaginationConfig
 from mopo.sim_evaluator import Policy, SimEvalConfig, SimEvaluator
@@ -101,20 +107,49 @@ class CandidateScorer:
 
     def score(self, policy: Policy) -> dict[str, float]:
         """``penalized_return`` (the criterion), ``return``, ``episode_length`` and ``uncertainty_mean`` (u/u_ref)
-        of ``policy`` in imagination, each the mean over the starts."""
+        of ``policy`` in imagination, each the mean over the starts, and ``confident_return`` /
+        ``confident_fraction`` (:func:`confident_return`)."""
         rollout = self.evaluator.rollout(self.backend, policy)
         penalty = self.evaluator.penalty
         steps = rollout.alive.sum().clamp(min=1)
         u_ref = penalty.reference.value if penalty.reference is not None else float("nan")
+        confident, fraction = confident_return(rollout, u_ref)
         return {
             "penalized_return": float(rollout.returns(penalty).mean()),
             "return": float(rollout.returns().mean()),
             "episode_length": float(rollout.lengths.float().mean()),
             "uncertainty_mean": float((rollout.uncertainty * rollout.alive).sum() / steps) / u_ref,
+            "confident_return": confident,
+            "confident_fraction": fraction,
         }
 
     def close(self) -> None:
         self.backend.close()
+
+
+def confident_return(rollout: Rollout, u_ref: float) -> tuple[float, float]:
+    """The unpenalized imagined return over the starts where the model is confident, and the share of such starts.
+
+    A start is confident when the mean u over its taken steps is at most u_ref (u/u_ref <= 1: no more uncertain than
+    the final model two steps into its training data, :mod:`worldmodel.reference`). The return is the task reward
+    alone: λ does not enter it, so unlike the penalized return it does not fall with λ by construction; and only
+    the starts whose rollouts stay where the model is as certain as on its data count, so a policy that earns its
+    imagined reward by exploiting the model where it is uncertain does not score with it. The set of confident
+    starts depends on the policy (a cautious policy keeps more of them); the share is recorded beside the return.
+
+    Args:
+        rollout: Imagined rollouts of N starts (:class:`~mopo.backend_comparison.Rollout`).
+        u_ref: The penalty's u_ref (NaN without one: no start is confident).
+
+    Returns:
+        (mean return over the confident starts, NaN when there is none; confident starts / N).
+    """
+    steps = rollout.alive.sum(dim=0).clamp(min=1)
+    mean_u = (rollout.uncertainty * rollout.alive).sum(dim=0) / steps
+    confident = mean_u <= u_ref
+    returns = rollout.returns()[confident]
+    value = float(returns.mean()) if returns.numel() else float("nan")
+    return value, float(confident.float().mean())
 
 
 def save_candidate(run_dir: Path, iteration: int, actor: nn.Module, score: dict[str, float]) -> Path:
@@ -147,18 +182,21 @@ def choose(candidates: list[dict[str, Any]]) -> dict[str, Any] | None:
     Reads nothing but the candidates' own offline scores.
 
     Returns:
-        ``criterion``, ``selected_iteration``, ``selected_offline_return`` and ``candidates``
-        (``[{iteration, offline_return}]``).
+        ``criterion``, ``selected_iteration``, ``selected_offline_return``, ``selected_confident_return`` (the
+        chosen candidate's :func:`confident_return`; None in candidates scored before it existed) and
+        ``candidates`` (``[{iteration, offline_return}]``).
     """
     if not candidates:
         return None
     scored = [(c["score"]["penalized_return"], c["iteration"]) for c in candidates]
     finite = [pair for pair in scored if np.isfinite(pair[0])] or scored
     best, iteration = max(finite)
+    chosen = next(c for c in candidates if c["iteration"] == iteration)
     return {
         "criterion": CRITERION,
         "selected_iteration": iteration,
         "selected_offline_return": best,
+        "selected_confident_return": chosen["score"].get("confident_return"),
         "candidates": [{"iteration": it, "offline_return": value} for value, it in scored],
     }
 

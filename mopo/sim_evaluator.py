@@ -5,7 +5,9 @@ imagination depth) from N held-out starts, once through a world-model backend an
 (:mod:`mopo.dynamics`), and compares the two (:mod:`mopo.backend_comparison`):
 
 - imagined return with and without the penalty (``lambda * u / u_ref``, :mod:`mopo.penalty`: the imagination's
-  own penalty, so the evaluated return is the one PPO maximizes), the simulated return and the **gap**
+  own penalty, u_ref and r_scale resolved on the training split whatever split the starts come from, so the
+  evaluated penalized return is the one PPO maximizes and the offline selection scores), the simulated return and
+  the **gap**
   ``imagined - simulated`` (task reward on both sides; the paper's imagined-to-sim gap);
 - mean ``u`` along the imagined rollouts, episode lengths and termination fractions on both sides;
 - per-step state RMSE between the two trajectories in z-scored units (the world model's normalizer), over the
@@ -172,13 +174,15 @@ class SimEvaluator:
         simulator = SimulatorBackend(task, count, normalizer, config.seed, device)
         changes = {"episode_length": config.horizon, "num_envs": count, "truncate_kappa": None}
         imagined_config = from_dict(ImaginationConfig, merge(to_dict(imagination), changes), "eval imagination")
+        penalty = resolve_penalty(imagined_config, world_model, data.train)  # PPO's: the training split's
         if oracle:
             backend: DynamicsBackend = SimulatorBackend(task, count, normalizer, config.seed, device)
             described: dict[str, Any] = {"backend": "simulator (oracle)"}
-            penalty = resolve_penalty(imagined_config, world_model, data.train)
         else:
-            model_backend = WorldModelBackend(imagined_config, world_model, task, windows, data.state_bounds, count)
-            backend, described, penalty = model_backend, model_backend.describe(), model_backend.env.penalty
+            model_backend = WorldModelBackend(
+                imagined_config, world_model, task, windows, data.state_bounds, count, penalty
+            )
+            backend, described = model_backend, model_backend.describe()
         setup = _setup(config, imagination, world_model, data, starts.tolist(), penalty, described)
         behaviour = behaviour_record(data.dataset, starts, imagination.history, config.horizon, task)
         return cls(config, task, normalizer, histories, backend, simulator, penalty, setup, behaviour)

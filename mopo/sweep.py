@@ -122,6 +122,7 @@ def run_cell(
         "penalty_mode": config.imagination.penalty,
         "u_ref": evaluation["setup"]["penalty"]["u_ref"],
         "u_ref_source": evaluation["setup"]["penalty"]["u_ref_source"],
+        "reward_scale": evaluation["setup"]["penalty"]["reward_scale"],
         "iterations": summary["iterations"],
         "imagined_return": evaluation["imagined"]["return_mean"],
         "imagined_penalized_return": evaluation["imagined"]["penalized_return_mean"],

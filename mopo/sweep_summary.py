@@ -9,7 +9,8 @@ Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what t
   from the dataset's recorded rewards (``behaviour.at_starts.return_at_starts``,
   :func:`mopo.behaviour.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
   reward per step times the horizon (``behaviour.best_return_at_horizon``); ``improvement`` = simulated - behaviour;
-- ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`).
+- ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`);
+  ``confident_return``: the selected checkpoint's criterion of the offline λ rule (:mod:`mopo.lambda_rule`).
 
 Rules, stated once (intervals are 95 % t-intervals over seeds; "measurably" means the interval excludes 0):
 
@@ -21,12 +22,9 @@ Rules, stated once (intervals are 95 % t-intervals over seeds; "measurably" mean
   horizon, per seed); a λ's policy beats the behaviour policy when its interval lies above 0.
 - **Separation** (:func:`separation_iteration`): the first simulator-evaluation iteration from which on the mean
   gap (imagined - simulated) exceeds :data:`SEPARATION_FRACTION` of |imagined| at every later evaluation.
-- **Offline λ pick** (:func:`pick_offline`): the largest λ whose offline criterion (the selected checkpoint's
-  penalized imagined return from training-split starts) is not measurably below the best mean's: the interval of
-  its paired difference to the best, over the seeds both have, includes 0 (one seed: the best alone). A larger
-  penalty is the safer policy (it stays where the model is certain) and is taken as long as it costs nothing
-  measurable on the objective PPO maximized. The simulator's pick (:func:`pick_simulated`) is the best mean
-  simulated return, shown beside it, set against the offline pick seed by seed, and never used by the offline rule.
+- **Offline λ pick** (:mod:`mopo.lambda_rule`): ranks λ by the confident return (the unpenalized imagined return
+  over the training starts where mean u <= u_ref; the penalized return falls with λ by construction), reports its
+  Spearman ρ with the simulated return over the cells, and recommends a λ only where the criterion predicts.
 """
 
 from __future__ import annotations
@@ -36,6 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from mopo.lambda_rule import label as _label
+from mopo.lambda_rule import pick_sentence
+from mopo.lambda_rule import seeds_phrase as _seeds
 from mopo.paired_stats import (
     CONFIDENCE,
     TREND_LEVEL,
@@ -44,7 +45,6 @@ from mopo.paired_stats import (
     Trend,
     describe,
     judge,
-    paired_difference,
     permutation_trend,
     t_interval,
 )
@@ -57,6 +57,7 @@ STATS = (
     "imagined_return",
     "imagined_penalized_return",
     "offline_return",
+    "confident_return",
     "simulated_return",
     "gap",
     "u_ratio",
@@ -85,6 +86,7 @@ def cell_row(cell: dict[str, Any]) -> dict[str, Any]:
         "behaviour_return": behaviour,
         "improvement": simulated - behaviour if behaviour is not None and simulated is not None else None,
         "offline_return": selection.get("selected_offline_return"),
+        "confident_return": selection.get("selected_confident_return"),
         "selected_iteration": selection.get("selected_iteration"),
         "hindsight_iteration": selection.get("hindsight_iteration"),
         "regret": selection.get("regret"),
@@ -150,41 +152,8 @@ def separation_iteration(
     return int(steps[last_below[-1] + 1 if len(last_below) else 0])
 
 
-def _label(row: dict[str, Any]) -> str:
-    kappa = row["truncate_kappa"]
-    return f"λ={row['penalty_lambda']:g}" + (f", κ={kappa:g}" if kappa is not None else "")
-
-
-def _seeds(interval: Interval, kind: str = "") -> str:
-    """``"3 seeds"``, ``"1 paired seed"``: the count behind an interval."""
-    return f"{interval['seeds']} {kind}seed{'s' if interval['seeds'] != 1 else ''}"
-
-
 def _seed_interval(row: dict[str, Any], key: str) -> Interval:
     return t_interval(list(row["per_seed"][key].values()))
-
-
-def pick_offline(summary: list[dict[str, Any]], key: str = "offline_return") -> dict[str, Any] | None:
-    """The offline rule's row (module docstring), or None when no row has the criterion. Among equal best means the
-    largest λ is the best."""
-    known = [row for row in summary if np.isfinite(row[key][0])]
-    if not known:
-        return None
-    best = max(known, key=lambda row: (row[key][0], row["penalty_lambda"]))
-    close = [
-        row
-        for row in known
-        if row is best
-        or judge(paired_difference(row["per_seed"][key], best["per_seed"][key]), "higher")
-        in ("no measurable difference", "better")
-    ]
-    return max(close, key=lambda row: (row["penalty_lambda"], row[key][0]))
-
-
-def pick_simulated(summary: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The row with the best mean simulated return (what a simulator would choose), or None."""
-    known = [row for row in summary if np.isfinite(row["simulated_return"][0])]
-    return max(known, key=lambda row: row["simulated_return"][0]) if known else None
 
 
 def gap_trend(rows: list[dict[str, Any]]) -> Trend:
@@ -266,28 +235,6 @@ def _behaviour_sentence(summary: list[dict[str, Any]]) -> str:
     )
 
 
-def _pick_sentence(summary: list[dict[str, Any]]) -> str:
-    offline, simulated = pick_offline(summary), pick_simulated(summary)
-    if offline is None:
-        return "No cell has an offline selection criterion, so the offline rule picks no λ."
-    text = (
-        f"On this data pick {_label(offline)} (offline rule: the largest λ whose offline criterion is not measurably "
-        "below the best's, paired by seed; its criterion "
-        f"{offline['offline_return'][0]:.3g} ± {offline['offline_return'][1]:.2g}, simulated return "
-        f"{offline['simulated_return'][0]:.3g})."
-    )
-    if simulated is not None and simulated is not offline:
-        gain = paired_difference(simulated["per_seed"]["simulated_return"], offline["per_seed"]["simulated_return"])
-        text += (
-            f" The simulator would have chosen {_label(simulated)} (simulated return "
-            f"{simulated['simulated_return'][0]:.3g}; against the offline pick {describe(gain, '{:+.3g}')} over "
-            f"{_seeds(gain, 'paired ')}, {judge(gain, 'higher')})."
-        )
-    elif simulated is not None:
-        text += " The simulator would have chosen the same."
-    return text
-
-
 def _regret_sentence(summary: list[dict[str, Any]]) -> str:
     regrets = [row["regret"][0] for row in summary if np.isfinite(row["regret"][0])]
     if not regrets:
@@ -304,7 +251,7 @@ def verdict(summary: list[dict[str, Any]]) -> str:
     the mean gaps, their intervals and the gap's sign), whether any λ's offline policy measurably beats the
     behaviour policy, the offline λ pick beside the simulator's (paired by seed), and the cost of offline checkpoint
     selection."""
-    parts = [_gap_sentence(summary), _behaviour_sentence(summary), _pick_sentence(summary), _regret_sentence(summary)]
+    parts = [_gap_sentence(summary), _behaviour_sentence(summary), pick_sentence(summary), _regret_sentence(summary)]
     return " ".join(part for part in parts if part)
 
 
@@ -317,6 +264,7 @@ TABLE = (
     ("imagined_return", "imagined return"),
     ("imagined_penalized_return", "imagined − λ·u"),
     ("offline_return", "offline criterion"),
+    ("confident_return", "confident return"),
     ("simulated_return", "simulated return"),
     ("gap", "gap (imagined − sim)"),
     ("u_ratio", "mean u/u_ref"),
@@ -365,7 +313,10 @@ def markdown_table(
     notes = (
         "Returns over the evaluation horizon from the held-out starts of the final simulator evaluation of the "
         "exported (offline-selected) policy; mean ± std over seeds. Offline criterion: that checkpoint's penalized "
-        f"imagined return from training-split starts (what selected it). {behaviour} Selection regret: best "
+        f"imagined return from training-split starts (what selected it). Confident return: its unpenalized imagined "
+        "return over the training-split starts whose mean u is at most u_ref (the offline λ rule's criterion); u_ref "
+        "and r_scale of every penalized number are the final world model's, resolved on the training split. "
+        f"{behaviour} Selection regret: best "
         "simulated return over the candidates in hindsight minus the selected one's. Separates at: the first "
         "simulator-evaluation iteration from which on the mean gap exceeds "
         f"{100 * SEPARATION_FRACTION:.0f}% of |imagined return| (— : never)."

@@ -55,6 +55,7 @@ from mopo.dynamics import ImaginationData, load_imagination_data
 from mopo.imagination import LOG_PREFIX, ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
 from mopo.mopo_config import RESUMABLE_CHANGES, MopoConfig, imagination_config
+from mopo.penalty import resolve_penalty
 from mopo.policy_file import export_policy
 from mopo.runner import MOPO_PPO, MopoRunner, RunnerHooks
 from mopo.selection import CandidateScorer, drop_candidates_after, save_candidate, select
@@ -183,7 +184,8 @@ def _train_policy_locked(
     data = load_imagination_data(world_model, device, config.data_path or None)
     imagination = imagination_config(config, device)
     windows = data.train if imagination.start_split == "train" else data.val
-    env = ImaginationEnv(imagination, world_model, task, windows, data.state_bounds)
+    penalty = resolve_penalty(imagination, world_model, data.train)  # whatever split the starts come from
+    env = ImaginationEnv(imagination, world_model, task, windows, data.state_bounds, penalty)
     stats_env = RolloutStatsVecEnv(env)
     description = describe_run(config, env, world_model.path)
     rsl_dir = run_dir / "rsl_rl" if config.tensorboard else None

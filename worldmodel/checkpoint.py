@@ -57,6 +57,9 @@ class LoadedWorldModel:
         path: Where it was loaded from.
         resolved_schedule: The training schedule with its adaptive threshold T filled in (the checkpoint's
             ``resolved_schedule``), or None when the checkpoint has none.
+        reference: The reference uncertainty stored when training ended
+            (:func:`worldmodel.reference.measure_reference`'s record), or None for a checkpoint written before it
+            existed or mid-run (:func:`worldmodel.reference.reference_uncertainty` then measures it).
     """
 
     model: WorldModel
@@ -65,6 +68,7 @@ class LoadedWorldModel:
     config: dict[str, Any]
     path: Path
     resolved_schedule: dict[str, Any] | None = None
+    reference: dict[str, Any] | None = None
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
@@ -96,7 +100,15 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
         )
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
-    return LoadedWorldModel(model, normalizer, meta, state["config"], path, state.get("resolved_schedule"))
+    return LoadedWorldModel(
+        model,
+        normalizer,
+        meta,
+        state["config"],
+        path,
+        state.get("resolved_schedule"),
+        state.get("reference_uncertainty"),
+    )
 
 
 def check_checkpoint_fits(state: dict[str, Any], meta, where: str) -> None:

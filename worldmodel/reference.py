@@ -1,21 +1,28 @@
 """The reference uncertainty u_ref of a trained world model: the scale that makes the MOPO penalty dimensionless.
 
-The imagination's penalty is ``lambda * u / u_ref`` (``mopo/penalty.py``), so ``lambda = 1`` costs one reward unit
-per step at the uncertainty the world model was calibrated at. u_ref is computed here and nowhere else, from
-the same estimator and the same rollout as the imagination's u (paper, Sec. "Adaptive Rollout Truncation"):
+The imagination's penalty is ``lambda * u / u_ref`` (``mopo/penalty.py``). u_ref has **one definition** for every
+model type (adaptive, fixed, RWM-U, MC dropout) and both estimators (:data:`DEFINITION`):
 
-1. ``disagreement`` of a model trained ``truncation.mode=adaptive``: the threshold T its truncation tested (the
-   checkpoint's resolved schedule; anchor@k of a calibration when it came from a thresholds file);
-2. ``disagreement`` otherwise: the validation u at forecast step ``step`` (default 2, the paper's anchor) of the
-   run's last validation row in ``metrics.jsonl`` beside the checkpoint;
-3. where neither exists (a model that was not trained by ``mopo train-wm``) and for ``max_std``, which training
-   never records: the batch-mean u at forecast step ``step`` measured here on the given windows, with
-   :func:`~worldmodel.rollout.autoregressive_rollout` (the trainer's and the validation's rollout). A measurement
-   of 0 or a non-finite one (members that never disagree, e.g. a test model with zeroed heads, or that overflow)
-   gives u_ref = 1 with source ``degenerate_measurement``: the penalty is then the raw one, and says so.
+    u_ref = the mean over training-split windows of the per-sample u at forecast step ``step`` (default 2) of the
+    final model's own rollout (:func:`~worldmodel.rollout.autoregressive_rollout`, the trainer's, the
+    validation's and the imagination's rollout), with the estimator of the penalty's u.
 
-All three are batch means over windows of the per-sample u at one forecast step, in the estimator's units
-(:data:`worldmodel.uncertainty.UNITS`).
+Why this one: it is measured on the model the policy is trained on (not the warm-up threshold T, which on Ant was
+16 times the trained model's u, nor the validation split, which the simulator evaluation's starts come from), on
+the data the model and the policy learn from, with the same rollout and estimator as the imagination's u, so
+``u / u_ref = 1`` means "as uncertain as the final model is two steps into the data it was trained on", the same
+thing for every model type. The mean and not a quantile: u's batch mean is what the trainer's truncation and
+the validation report, so the two read alike. Step 2 is the paper's calibration anchor.
+
+:func:`measure_reference` computes it, at every forecast step and for both estimators in one rollout, over up to
+:data:`MEASURE_WINDOWS` evenly spaced windows with the global RNG forked and seeded :data:`MEASURE_SEED`
+(MC-Dropout masks, random-head feedback), so it is deterministic. The trainer stores the result in the checkpoint
+when training ends (``reference_uncertainty``, source ``checkpoint``); a checkpoint without it (written before this
+definition, or mid-run) gets it from the same function on the training windows when its penalty is resolved
+(source ``measured_at_load``, measured again at every resolution: nothing is cached on a loaded model whose
+network a caller may swap). A measurement of 0 or a non-finite one
+(members that never disagree, e.g. a test model with zeroed heads, or that overflow) gives u_ref = 1 with source
+``degenerate_measurement``: the penalty is then the raw one, and says so.
 """
 
 from __future__ import annotations
@@ -31,13 +38,24 @@ import torch
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.data import WindowData
 from worldmodel.errors import ConfigError
-from worldmodel.metrics import read_jsonl
 from worldmodel.model import Prediction, WorldModel
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.uncertainty import UNITS, Estimator, batch_uncertainty, uncertainty_per_sample
 
 MEASURE_WINDOWS = 256
-"""Windows the measured u_ref (case 3) averages over: evenly spaced over the split, so it is deterministic."""
+"""Windows u_ref averages over: evenly spaced over the training split, so it is deterministic."""
+
+MEASURE_SEED = 0
+"""Seed of the forked global RNG during the measurement (MC-Dropout masks, random-head feedback)."""
+
+SPLIT = "train"
+"""The split u_ref is measured on: the data the world model and the policy learn from."""
+
+DEFINITION = "mean over training-split windows of u at forecast step k of the final model's own rollout"
+"""One line of :func:`measure_reference`'s definition, recorded with every lambda."""
+
+ESTIMATORS: tuple[Estimator, ...] = ("disagreement", "max_std")
+"""The estimators a stored reference holds (every one the penalty may use)."""
 
 
 @dataclass(frozen=True)
@@ -46,12 +64,13 @@ class ReferenceUncertainty:
 
     Attributes:
         value: u_ref (> 0), in the estimator's units.
-        source: ``calibrated_threshold``, ``validation_metrics``, ``measured`` or ``degenerate_measurement``.
-        detail: One line naming the file, key or windows it was read from.
+        source: ``checkpoint`` (stored when training ended), ``measured_at_load`` or ``degenerate_measurement``.
+        detail: One line naming the windows (and the checkpoint) it was measured on.
         estimator: ``disagreement`` or ``max_std``.
-        forecast_step: Forecast step of the value (the anchor k of a calibrated threshold; None when T was set by
-            hand in the training config).
+        forecast_step: The forecast step k of the value.
         units: The estimator's quantity and units.
+        split: The split it was measured on (always :data:`SPLIT`).
+        definition: :data:`DEFINITION`.
     """
 
     value: float
@@ -60,9 +79,46 @@ class ReferenceUncertainty:
     estimator: Estimator
     forecast_step: int | None
     units: str
+    split: str = SPLIT
+    definition: str = DEFINITION
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@torch.no_grad()
+def measure_reference(model: WorldModel, windows: WindowData) -> dict[str, Any]:
+    """The reference record of a model on its training ``windows`` (module docstring): batch-mean u at every
+    forecast step 1..F for every estimator of :data:`ESTIMATORS`.
+
+    The model is rolled out as it is (the caller puts it in eval mode); the global torch RNG is forked, so
+    measuring does not move it.
+
+    Returns:
+        ``definition``, ``split``, ``windows`` (how many were averaged) and ``values``
+        (``{estimator: [u at step 1, ..., u at step F]}``), plain data for the checkpoint.
+
+    Raises:
+        ConfigError: If there are no windows or they have no forecast rows.
+    """
+    if windows.num_windows < 1 or windows.forecast < 1:
+        raise ConfigError(
+            f"reference uncertainty: need windows with forecast rows, got {windows.num_windows} windows of "
+            f"{windows.forecast}; use a longer data.forecast"
+        )
+    count = min(MEASURE_WINDOWS, windows.num_windows)
+    batch = windows.batch(np.linspace(0, windows.num_windows - 1, count).round().astype(np.int64))
+    values: dict[str, list[float]] = {estimator: [] for estimator in ESTIMATORS}
+
+    def on_step(forecast_step: int, prediction: Prediction, _: int) -> None:
+        for estimator in ESTIMATORS:
+            values[estimator].append(float(batch_uncertainty(uncertainty_per_sample(prediction, estimator))))
+
+    device = next(model.parameters()).device
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(MEASURE_SEED)
+        autoregressive_rollout(model, batch.states, batch.actions, windows.history, windows.forecast, on_step=on_step)
+    return {"definition": DEFINITION, "split": SPLIT, "windows": count, "values": values}
 
 
 def reference_uncertainty(
@@ -71,88 +127,36 @@ def reference_uncertainty(
     step: int = 2,
     windows: WindowData | None = None,
 ) -> ReferenceUncertainty:
-    """u_ref of a world model (module docstring for the order of the sources).
+    """u_ref of a world model at forecast ``step`` (module docstring): the checkpoint's stored value, else
+    :func:`measure_reference` on ``windows``.
 
     Args:
         world_model: A loaded world model, or its run folder / checkpoint file.
         estimator: The estimator of the u it scales.
-        step: Forecast step of the validation or measured value (1-based; 2 = the paper's anchor).
-        windows: Windows to measure on (``history + forecast`` rows, ``forecast >= step``) when nothing is recorded.
+        step: Forecast step k (1-based; 2 = the paper's anchor).
+        windows: The **training** windows (``history + forecast`` rows, ``forecast >= step``), measured on when the
+            checkpoint stores no reference.
 
     Raises:
-        ConfigError: If nothing is recorded and no windows are given, or the value is not finite and > 0.
+        ConfigError: If nothing is stored and no windows are given, or the step lies beyond the windows' forecast.
     """
     loaded = world_model if isinstance(world_model, LoadedWorldModel) else load_world_model(world_model)
-    found = None
-    if estimator == "disagreement":
-        found = _calibrated_threshold(loaded) or _validation_value(loaded, step)
-    if found is None:
+    record, source = loaded.reference, "checkpoint"
+    if record is None or len(record["values"].get(estimator, [])) < step:
         if windows is None:
             raise ConfigError(
-                f"{loaded.path}: no reference uncertainty for {estimator!r} (no calibrated threshold or "
-                "metrics.jsonl validation row, and no windows to measure on); use imagination.penalty=raw"
+                f"{loaded.path}: the checkpoint stores no reference uncertainty at forecast step {step} and no "
+                "training windows were given to measure it on; pass the training split or use imagination.penalty=raw"
             )
-        value = measure_batch_uncertainty(loaded.model, windows, step, estimator)
-        detail = f"batch mean at forecast step {step} over {min(MEASURE_WINDOWS, windows.num_windows)} windows"
-        found = (value, "measured", detail, step)
-        if not (math.isfinite(value) and value > 0):  # members that never disagree (or overflow): nothing to scale by
-            found = (1.0, "degenerate_measurement", f"{detail} was {value!r}; u_ref := 1, the raw penalty", step)
-    value, source, detail, forecast_step = found
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(
-            f"{loaded.path}: reference uncertainty {value!r} ({source}: {detail}) must be finite and > 0 to normalize "
-            "the penalty; use imagination.penalty=raw"
-        )
-    return ReferenceUncertainty(float(value), source, detail, estimator, forecast_step, UNITS[estimator])
-
-
-@torch.no_grad()
-def measure_batch_uncertainty(model: WorldModel, windows: WindowData, step: int, estimator: Estimator) -> float:
-    """Batch-mean u at forecast ``step`` of the model's own rollout over up to :data:`MEASURE_WINDOWS` windows.
-
-    The global torch RNG (MC-Dropout masks, random-head feedback) is forked, so measuring does not move it.
-
-    Raises:
-        ConfigError: If the windows are fewer than one or shorter than ``step`` forecast rows.
-    """
-    if windows.num_windows < 1 or windows.forecast < step:
-        raise ConfigError(
-            f"reference uncertainty: need windows with >= {step} forecast rows, got {windows.num_windows} windows of "
-            f"{windows.forecast}; lower imagination.reference_step"
-        )
-    count = min(MEASURE_WINDOWS, windows.num_windows)
-    batch = windows.batch(np.linspace(0, windows.num_windows - 1, count).round().astype(np.int64))
-    values: list[torch.Tensor] = []
-
-    def on_step(forecast_step: int, prediction: Prediction, _: int) -> None:
-        if forecast_step == step:
-            values.append(batch_uncertainty(uncertainty_per_sample(prediction, estimator)))
-
-    device = next(model.parameters()).device
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        autoregressive_rollout(model, batch.states, batch.actions, windows.history, step, on_step=on_step)
-    return float(values[0])
-
-
-def _calibrated_threshold(loaded: LoadedWorldModel) -> tuple[float, str, str, int | None] | None:
-    """T of an adaptive training schedule (resolved, else as configured), or None."""
-    schedule = loaded.resolved_schedule or loaded.config.get("truncation") or {}
-    if schedule.get("mode") != "adaptive" or schedule.get("threshold") is None:
-        return None
-    from_file = schedule.get("threshold_file")
-    anchor = int(schedule.get("anchor", 2)) if from_file else None
-    where = f"anchor@{anchor} of {from_file}" if from_file else "truncation.threshold of the training config"
-    return float(schedule["threshold"]), "calibrated_threshold", f"adaptive threshold T ({where})", anchor
-
-
-def _validation_value(loaded: LoadedWorldModel, step: int) -> tuple[float, str, str, int] | None:
-    """The last validation row's ``world_model/val_epistemic/step_kk`` in ``metrics.jsonl`` beside the checkpoint."""
-    if not loaded.path.is_file():
-        return None
-    path = loaded.path.parent / "metrics.jsonl"
-    key = f"world_model/val_epistemic/step_{step:02d}"
-    rows = [row for row in read_jsonl(path) if row.get(key) is not None] if path.is_file() else []
-    if not rows:
-        return None
-    last = max(rows, key=lambda row: row["step"])
-    return float(last[key]), "validation_metrics", f"{key} of iteration {last['step']} in {path}", step
+        if windows.forecast < step:
+            raise ConfigError(
+                f"reference uncertainty: forecast step {step} is beyond the windows' {windows.forecast} forecast rows; "
+                "lower imagination.reference_step"
+            )
+        record, source = measure_reference(loaded.model, windows), "measured_at_load"
+    value = record["values"][estimator][step - 1]
+    where = "stored in the checkpoint when training ended" if source == "checkpoint" else f"measured on {loaded.path}"
+    detail = f"batch mean at forecast step {step} over {record['windows']} {record['split']} windows, {where}"
+    if not (math.isfinite(value) and value > 0):  # members that never disagree (or overflow): nothing to scale by
+        value, source, detail = 1.0, "degenerate_measurement", f"{detail} was {value!r}; u_ref := 1, the raw penalty"
+    return ReferenceUncertainty(float(value), source, detail, estimator, step, UNITS[estimator], record["split"])

@@ -48,6 +48,7 @@ from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
 from worldmodel.minibatch import bootstrap_counts, draw_minibatch, minibatch_loss
 from worldmodel.model import WorldModel
+from worldmodel.reference import measure_reference
 from worldmodel.resume import check_resumable, data_counts, restore_rng, rng_state
 from worldmodel.tally import IterationTally
 from worldmodel.thresholds import estimator_key
@@ -106,6 +107,8 @@ class Trainer:
         self.cumulative_flops = 0.0
         self.elapsed_seconds = 0.0
         self.warmup_uncertainty: list[list[float]] = []
+        self.reference: dict[str, Any] | None = None
+        """u_ref of the final model (:meth:`measure_reference`), set when training ends; None before."""
         self.rollout_lengths: list[float] = []
         self.run_dir = Path(config.run_dir)
         self._run_dir_lock = contextlib.ExitStack()
@@ -243,6 +246,8 @@ class Trainer:
                 logger.log(self.iteration, metrics)
                 due = self.iteration % self.config.log.checkpoint_interval == 0 or self.iteration == total
                 if due and main:
+                    if self.iteration == total:
+                        self.reference = self.measure_reference()
                     self.save_checkpoint(self.run_dir / "checkpoint.pt")
                 if self.progress is not None:
                     self.progress(
@@ -264,6 +269,12 @@ class Trainer:
     def _release_run_dir(self) -> None:
         self._run_dir_lock.close()
         self._holds_run_dir = False
+
+    def measure_reference(self) -> dict[str, Any]:
+        """u_ref of the final model on the training windows (:func:`worldmodel.reference.measure_reference`), stored
+        in the checkpoint so that every lambda trained on this model is scaled by it."""
+        self.model.eval()
+        return measure_reference(self.model, self.train_windows)
 
     def calibration(self) -> dict[str, float]:
         """anchor@k thresholds: median over the full-horizon warm-up iterations of the uncertainty at step k."""
@@ -309,6 +320,7 @@ class Trainer:
                 "elapsed_seconds": self.elapsed_seconds,
             },
             "warmup_uncertainty": self.warmup_uncertainty,
+            "reference_uncertainty": self.reference,
             "rollout_lengths": self.rollout_lengths,
             "provenance": provenance(to_dict(self.config), self.config.seed),
         }
@@ -368,3 +380,4 @@ class Trainer:
         self.elapsed_seconds = counters["elapsed_seconds"]
         self.warmup_uncertainty = [list(row) for row in state["warmup_uncertainty"]]
         self.rollout_lengths = list(state["rollout_lengths"])
+        self.reference = state.get("reference_uncertainty")

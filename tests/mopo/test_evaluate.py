@@ -132,7 +132,7 @@ def test_compare_masks_steps_after_either_side_terminates(task) -> None:
     assert result.per_start["imagined_length"] == [3, 2] and result.per_start["simulated_length"] == [3, 3]
     assert result.per_start["imagined_return"] == [6.0, 4.0]
     assert result.per_start["imagined_penalized_return"] == [4.5, 3.0]  # 1 * 0.5 per taken step
-    reference = ReferenceUncertainty(0.25, "measured", "hand-set", "disagreement", 2, UNITS["disagreement"])
+    reference = ReferenceUncertainty(0.25, "checkpoint", "hand-set", "disagreement", 2, UNITS["disagreement"])
     normalized = compare(
         imagined, simulated, normalizer, task, UncertaintyPenalty(1.0, "normalized", reference=reference)
     )

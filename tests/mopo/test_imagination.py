@@ -59,7 +59,7 @@ def test_shapes_dtypes_and_describe(make_env) -> None:
     info = env.describe()
     assert info["penalty_lambda"] == 1.0 and info["uncertainty"] == "disagreement"
     # a random-weight model records no threshold or validation metrics: u_ref is measured on its windows
-    assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured"
+    assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured_at_load"
     assert info["penalty"]["u_ref"] > 0 and "z-units^2" in info["penalty"]["units"]
     assert info["imagination"]["episode_length"] == 20 and env.cfg == info
     with pytest.raises(ValueError, match=r"actions must have shape \(8, 8\)"):

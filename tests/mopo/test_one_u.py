@@ -22,7 +22,7 @@ from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.errors import ConfigError
 from worldmodel.model import WorldModel
-from worldmodel.reference import measure_batch_uncertainty, reference_uncertainty
+from worldmodel.reference import DEFINITION, measure_reference, reference_uncertainty
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.uncertainty import epistemic
 
@@ -124,30 +124,30 @@ def test_per_head_u_is_not_the_shared_input_u(world_model, task, train_windows) 
     assert not torch.allclose(streams[-1], shared[-1], rtol=1e-2)
 
 
-def test_reference_from_calibrated_threshold_then_validation_then_measured(world_model, train_windows, tmp_path):
+def test_reference_is_one_definition_for_every_source(world_model, train_windows, tmp_path):
+    """u_ref is the final model's mean u at the step over training windows: a checkpoint's stored record is read,
+    else it is measured on the training windows; a calibrated threshold T or validation metrics never enter it."""
     loaded = copy.copy(world_model)
     loaded.path = tmp_path / "checkpoint.pt"
-    loaded.path.write_bytes(b"")  # only its folder is read here
-    rows = [
-        {"step": 5, "world_model/val_epistemic/step_02": 0.5},
-        {"step": 10, "world_model/val_epistemic/step_02": 0.04, "world_model/val_epistemic/step_04": 0.09},
-        {"step": 11, "world_model/loss_state": 1.0},
-    ]
+    loaded.path.write_bytes(b"")  # only its folder would be read: metrics.jsonl must not be
+    rows = [{"step": 10, "world_model/val_epistemic/step_02": 0.04}]
     (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
-    validation = reference_uncertainty(loaded, "disagreement", 2)
-    assert (validation.value, validation.source, validation.forecast_step) == (0.04, "validation_metrics", 2)
-    assert reference_uncertainty(loaded, "disagreement", 4).value == 0.09
-
     loaded.resolved_schedule = {"mode": "adaptive", "threshold": 0.03, "threshold_file": "t.yaml", "anchor": 4}
-    calibrated = reference_uncertainty(loaded, "disagreement", 2)
-    assert (calibrated.value, calibrated.source, calibrated.forecast_step) == (0.03, "calibrated_threshold", 4)
-    assert "anchor@4 of t.yaml" in calibrated.detail
+    record = measure_reference(world_model.model, train_windows)
+    for estimator in ("disagreement", "max_std"):
+        measured = reference_uncertainty(loaded, estimator, 2, train_windows)
+        assert measured.source == "measured_at_load" and measured.split == "train" and measured.forecast_step == 2
+        assert measured.value == record["values"][estimator][1] and measured.definition == DEFINITION
+    assert reference_uncertainty(loaded, "disagreement", 4, train_windows).value == record["values"]["disagreement"][3]
 
-    measured = reference_uncertainty(world_model, "max_std", 2, train_windows)  # max_std: never recorded
-    assert measured.source == "measured" and measured.estimator == "max_std" and "z-units" in measured.units
-    assert measured.value == measure_batch_uncertainty(world_model.model, train_windows, 2, "max_std")
+    loaded.reference = {**record, "values": {"disagreement": [0.5, 0.25], "max_std": [0.7, 0.6]}}
+    stored = reference_uncertainty(loaded, "max_std", 2)  # stored: no windows needed
+    assert (stored.value, stored.source) == (0.6, "checkpoint") and "z-units" in stored.units
+    assert reference_uncertainty(loaded, "disagreement", 4, train_windows).source == "measured_at_load"  # not stored
     with pytest.raises(ConfigError, match="penalty=raw"):
-        reference_uncertainty(world_model, "disagreement", 2)  # nothing recorded, no windows
+        reference_uncertainty(world_model, "disagreement", 2)  # nothing stored, no windows
+    with pytest.raises(ConfigError, match="reference_step"):
+        reference_uncertainty(world_model, "disagreement", train_windows.forecast + 1, train_windows)
 
 
 def test_max_std_is_normalized_by_a_max_std_reference(make_env) -> None:

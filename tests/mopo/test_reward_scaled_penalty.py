@@ -46,7 +46,7 @@ def test_reward_scaled_needs_stored_rewards(train_windows) -> None:
         reward_scale(without)
     with pytest.raises(ConfigError, match="needs the training data"):
         reward_scale(None)
-    reference = ReferenceUncertainty(0.25, "calibrated_threshold", "test", "disagreement", 2, "z-units")
+    reference = ReferenceUncertainty(0.25, "checkpoint", "test", "disagreement", 2, "z-units")
     with pytest.raises(ValueError, match="reward_scale > 0"):
         UncertaintyPenalty(1.0, "reward_scaled", reference=reference, reward_scale=0.0)
     assert UncertaintyPenalty(1.0, "reward_scaled", reference=reference, reward_scale=0.5).scale == 0.5 / 0.25

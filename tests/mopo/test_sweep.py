@@ -50,7 +50,7 @@ def test_sweep_resumes_without_redoing_finished_cells(wm_run: Path, tmp_path: Pa
     penalized = {c["penalty_lambda"]: c["imagined_return"] - c["imagined_penalized_return"] for c in result["cells"]}
     for cell in result["cells"]:  # lambda is dimensionless: every cell records the u_ref it was scaled by
         assert cell["penalty_mode"] == "normalized" and cell["u_ref"] > 0
-        assert cell["u_ref_source"]["source"] == "validation_metrics"  # the tiny run is not adaptive
+        assert cell["u_ref_source"]["source"] == "checkpoint" and cell["u_ref_source"]["split"] == "train"
     assert penalized[0.0] == pytest.approx(0.0, abs=1e-6) and penalized[2.0] >= 0.0
     for row in rows:  # the decision columns: offline selection, behaviour comparison, dimensionless u
         assert int(row["selected_iteration"]) in (2, 3) and float(row["regret"]) >= 0.0  # candidates at K=2 and 3

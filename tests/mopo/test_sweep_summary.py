@@ -10,18 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mopo.lambda_rule import pick_offline, pick_simulated
 from mopo.report import sweep_decision
-from mopo.sweep_summary import (
-    behaviour_note,
-    markdown_table,
-    pick_offline,
-    pick_simulated,
-    separation_iteration,
-    summarize,
-)
+from mopo.sweep_summary import behaviour_note, markdown_table, separation_iteration, summarize
 
 
-def cell(penalty_lambda: float, seed: int, gap: float, offline: float, simulated: float, run_dir: str = "") -> dict:
+def cell(
+    penalty_lambda: float,
+    seed: int,
+    gap: float,
+    offline: float,
+    simulated: float,
+    run_dir: str = "",
+    confident: float | None = None,
+) -> dict:
+    """A cell whose λ criterion (the confident return) is ``confident``, else ``offline``."""
     return {
         "penalty_lambda": penalty_lambda,
         "seed": seed,
@@ -34,7 +37,12 @@ def cell(penalty_lambda: float, seed: int, gap: float, offline: float, simulated
         "u_ref": 0.4,
         "imagined_episode_length": 100.0,
         "behaviour": {"best_return_at_horizon": 10.0},
-        "selection": {"selected_iteration": 4, "selected_offline_return": offline, "regret": 1.0},
+        "selection": {
+            "selected_iteration": 4,
+            "selected_offline_return": offline,
+            "selected_confident_return": offline if confident is None else confident,
+            "regret": 1.0,
+        },
     }
 
 
@@ -81,7 +89,10 @@ def test_verdict_shrinking_gap_and_a_policy_that_beats_the_behaviour() -> None:
     assert "Imagination overestimates measurably at every λ (gap > 0)." in text
     # simulated - behaviour = 2, 3, 4 per seed: 3 ± 4.303 / sqrt(3)
     assert "measurably beats the behaviour behind the data" in text and "λ=0 (+3 [+0.516, +5.48]" in text
-    assert "On this data pick λ=0" in text
+    # the criterion 5 - λ against simulated returns that differ by seed only: no rank agreement, no recommendation
+    assert "does not predict the simulated return on this sweep (Spearman ρ = +0.00 with the simulated return" in text
+    assert "so no λ is recommended offline" in text and "On this data pick" not in text
+    assert sweep_decision(cells)["offline_pick"] is None
 
 
 def test_verdict_judges_the_size_of_a_negative_gap() -> None:
@@ -99,7 +110,7 @@ def test_verdict_needs_a_measurable_trend_and_difference() -> None:
     assert "exact over all 6 arrangements" in text
     assert "No λ's offline policy measurably beats the behaviour behind the data" in text
     assert "over 1 seed, one seed: no comparison." in text
-    assert "On this data pick λ=5" in text  # equal offline criteria: the largest λ
+    assert "does not predict" in text  # equal criteria rank nothing
     # Over 5 λ values a perfect order is 2 of 120 orders: it grows.
     five = [cell(lam, 0, 1.0 + lam, 1.0, 4.0) for lam in LAMBDAS]
     assert (
@@ -154,3 +165,32 @@ def test_the_behaviour_note_names_the_source_and_the_starts_it_covers() -> None:
     assert "over the 6 of 64 starts whose continuation is complete" in note and "ppo_final.pt" in note
     proxy = behaviour_note([{"behaviour": {"best_return_at_horizon": 1.0, "at_starts": {"missing": "no rewards"}}}])
     assert "best mean reward per step in its training log" in proxy and "of 32 starts" not in proxy
+
+
+def test_the_lambda_criterion_recommends_only_where_it_predicts() -> None:
+    # The criterion rises with the simulated return in every seed (λ permuted within seeds: (5!)^3, drawn).
+    cells = [
+        cell(lam, seed, 1.0, -lam, 4.0 + lam + 0.1 * seed, confident=10.0 + 0.9 * lam + seed)
+        for lam in LAMBDAS
+        for seed in range(3)
+    ]
+    decision = sweep_decision(cells)
+    prediction = decision["criterion_prediction"]
+    assert prediction["predicts"] and prediction["rho"] > 0.5 and prediction["cells"] == 15
+    assert prediction["p_value"] < 0.05 and not prediction["exact"]
+    text = decision["verdict"]
+    assert "On this data pick λ=5 (offline rule: the largest λ whose confident return" in text
+    assert "the criterion predicts when ρ ≥ 0.5 and p < 0.05" in text
+    assert "The simulator would have chosen the same." in text
+    assert decision["offline_pick"] == (5.0, None)
+    # the penalized return falls with λ by construction; the rule does not rank by it
+    summary = decision["summary"]
+    assert pick_offline(summary, "offline_return")["penalty_lambda"] == 0.0
+    assert pick_offline(summary)["penalty_lambda"] == 5.0
+    # The same criterion against simulated returns in the opposite order: it does not predict.
+    reversed_cells = [
+        cell(lam, seed, 1.0, -lam, 4.0 - lam, confident=10.0 + lam + 0.1 * seed) for lam in LAMBDAS for seed in range(3)
+    ]
+    reversed_decision = sweep_decision(reversed_cells)
+    assert not reversed_decision["criterion_prediction"]["predicts"] and reversed_decision["offline_pick"] is None
+    assert "does not predict the simulated return on this sweep (Spearman ρ = -0." in reversed_decision["verdict"]
