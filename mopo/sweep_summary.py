@@ -4,7 +4,7 @@ verdict computed from the numbers, its comparisons paired by seed (:mod:`mopo.pa
 
 Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what they do not hold directly:
 
-- ``u_ratio``: mean u / u_ref along the imagined evaluation rollouts (dimensionless, 1 = the calibrated uncertainty);
+- ``u_ratio``: mean u / u_ref along the imagined evaluation rollouts (dimensionless, 1 = u_ref);
 - ``behaviour_return``: the behaviour policy's own return from the evaluation's start states at the same horizon,
   from the dataset's recorded rewards (``behaviour.at_starts.return_at_starts``,
   :func:`mopo.behaviour.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
