@@ -87,9 +87,10 @@ class ReferenceUncertainty:
 
 
 @torch.no_grad()
-def measure_reference(model: WorldModel, windows: WindowData) -> dict[str, Any]:
+def measure_reference(model: WorldModel, windows: WindowData, steps: int | None = None) -> dict[str, Any]:
     """The reference record of a model on its training ``windows`` (module docstring): batch-mean u at every
-    forecast step 1..F for every estimator of :data:`ESTIMATORS`.
+    forecast step 1..``steps`` (None: the windows' F) for every estimator of :data:`ESTIMATORS`. The value at step
+    k does not depend on ``steps`` (the rollout is autoregressive and its RNG seeded).
 
     The model is rolled out as it is (the caller puts it in eval mode); the global torch RNG is forked, so
     measuring does not move it.
@@ -99,12 +100,13 @@ def measure_reference(model: WorldModel, windows: WindowData) -> dict[str, Any]:
         (``{estimator: [u at step 1, ..., u at step F]}``), plain data for the checkpoint.
 
     Raises:
-        ConfigError: If there are no windows or they have no forecast rows.
+        ConfigError: If there are no windows or they have fewer than ``steps`` (or no) forecast rows.
     """
-    if windows.num_windows < 1 or windows.forecast < 1:
+    steps = windows.forecast if steps is None else steps
+    if windows.num_windows < 1 or not 1 <= steps <= windows.forecast:
         raise ConfigError(
-            f"reference uncertainty: need windows with forecast rows, got {windows.num_windows} windows of "
-            f"{windows.forecast}; use a longer data.forecast"
+            f"reference uncertainty: need windows with >= {max(steps, 1)} forecast rows, got {windows.num_windows} "
+            f"windows of {windows.forecast}; lower imagination.reference_step"
         )
     count = min(MEASURE_WINDOWS, windows.num_windows)
     batch = windows.batch(np.linspace(0, windows.num_windows - 1, count).round().astype(np.int64))
@@ -117,7 +119,7 @@ def measure_reference(model: WorldModel, windows: WindowData) -> dict[str, Any]:
     device = next(model.parameters()).device
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
         torch.manual_seed(MEASURE_SEED)
-        autoregressive_rollout(model, batch.states, batch.actions, windows.history, windows.forecast, on_step=on_step)
+        autoregressive_rollout(model, batch.states, batch.actions, windows.history, steps, on_step=on_step)
     return {"definition": DEFINITION, "split": SPLIT, "windows": count, "values": values}
 
 
@@ -128,7 +130,7 @@ def reference_uncertainty(
     windows: WindowData | None = None,
 ) -> ReferenceUncertainty:
     """u_ref of a world model at forecast ``step`` (module docstring): the checkpoint's stored value, else
-    :func:`measure_reference` on ``windows``.
+    :func:`measure_reference` on ``windows`` up to ``step``.
 
     Args:
         world_model: A loaded world model, or its run folder / checkpoint file.
@@ -148,12 +150,7 @@ def reference_uncertainty(
                 f"{loaded.path}: the checkpoint stores no reference uncertainty at forecast step {step} and no "
                 "training windows were given to measure it on; pass the training split or use imagination.penalty=raw"
             )
-        if windows.forecast < step:
-            raise ConfigError(
-                f"reference uncertainty: forecast step {step} is beyond the windows' {windows.forecast} forecast rows; "
-                "lower imagination.reference_step"
-            )
-        record, source = measure_reference(loaded.model, windows), "measured_at_load"
+        record, source = measure_reference(loaded.model, windows, step), "measured_at_load"
     value = record["values"][estimator][step - 1]
     where = "stored in the checkpoint when training ended" if source == "checkpoint" else f"measured on {loaded.path}"
     detail = f"batch mean at forecast step {step} over {record['windows']} {record['split']} windows, {where}"
