@@ -61,6 +61,9 @@ class LoadedWorldModel:
             ``resolved_schedule``), or None when the checkpoint has none.
         threshold: The adaptive threshold and where it came from (:meth:`ResolvedThreshold.to_dict`: value, rule,
             file, anchor, alpha, n, coverage), or None (not adaptive, or a checkpoint written before it was recorded).
+        reference: The reference uncertainty stored when training ended
+            (:func:`worldmodel.reference.measure_reference`'s record), or None for a checkpoint written before it
+            existed or mid-run (:func:`worldmodel.reference.reference_uncertainty` then measures it).
     """
 
     model: WorldModel
@@ -70,6 +73,7 @@ class LoadedWorldModel:
     path: Path
     resolved_schedule: dict[str, Any] | None = None
     threshold: dict[str, Any] | None = None
+    reference: dict[str, Any] | None = None
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> LoadedWorldModel:
@@ -102,7 +106,8 @@ def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> Lo
     model.to(device).eval()
     normalizer = Normalizer.from_state_dict(state["normalizer"]).to(device)
     schedule, threshold = state.get("resolved_schedule"), state.get("threshold")
-    return LoadedWorldModel(model, normalizer, meta, state["config"], path, schedule, threshold)
+    reference = state.get("reference_uncertainty")
+    return LoadedWorldModel(model, normalizer, meta, state["config"], path, schedule, threshold, reference)
 
 
 def check_checkpoint_fits(state: dict[str, Any], meta, where: str) -> None:
