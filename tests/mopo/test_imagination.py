@@ -20,6 +20,7 @@ from mopo.imagination_factory import make_imagination_env
 from mopo.mopo_config import MopoConfig
 from worldmodel.config import from_dict, load_config, to_dict, upgrade
 from worldmodel.errors import ConfigError
+from worldmodel.reference import measure_reference
 
 
 def random_actions(env: ImaginationEnv, seed: int = 0) -> torch.Tensor:
@@ -326,11 +327,11 @@ def test_the_penalty_is_bounded_at_max_penalty_ratio_u_ref(make_env) -> None:
     assert penalty.clipped(u).tolist() == [False, False, False, True] and penalty.max_penalty == pytest.approx(200.0)
 
 
-def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model) -> None:
+def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model, train_windows) -> None:
     """Members 1 and 2 predict 1e6 times their residual: finite, far out of the data; member 0 stays sane."""
     honest_u_ref = make_env().penalty.reference.value
     exploding = copy.deepcopy(world_model)
-    exploding.resolved_schedule = {"mode": "adaptive", "threshold": honest_u_ref}  # u_ref of the sane model
+    exploding.reference = measure_reference(world_model.model, train_windows, 2)  # stored as training ends: sane
     with torch.no_grad():
         exploding.model.head[-1].weight[1:].mul_(1e6)
     env = make_env(model=exploding, penalty_lambda=2.0)

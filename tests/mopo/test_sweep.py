@@ -60,7 +60,7 @@ def test_sweep_resumes_without_redoing_finished_cells(wm_run: Path, tmp_path: Pa
     table = (tmp_path / "sweep.md").read_text()
     assert "| 0 | 1 |" in table and "| 2 | 1 |" in table
     assert "sim − behaviour" in table and "selection regret" in table and "**Verdict.** " in table
-    assert "On this data pick λ=" in table
+    assert ("On this data pick λ=" in table) != ("does not predict" in table)  # a pick only where it predicts
     for name in ("returns_over_lambda", "gap_over_lambda", "uncertainty_over_lambda", "curves_over_iterations"):
         assert (tmp_path / f"{name}.png").stat().st_size > 0
 

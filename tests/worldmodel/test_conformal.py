@@ -200,9 +200,7 @@ def test_a_conformal_run_trains_with_that_threshold_and_records_it(
     loaded = load_world_model(tmp_path / "run")
     assert loaded.threshold == resolved.to_dict()  # the checkpoint keeps T with its alpha and n
     assert loaded.resolved_schedule["threshold"] == resolved.value
-    reference = reference_uncertainty(loaded)
-    assert reference.value == resolved.value and reference.forecast_step == 2
-    assert f"conformal alpha={ALPHA:g} at anchor@2 of {path}, n=36, held-out coverage" in reference.detail
+    assert reference_uncertainty(loaded).source == "checkpoint"  # u_ref is the trained model's own, not T
     assert Trainer(conformal_config(data, tmp_path / "run", path)).resume_if_possible()
 
 
