@@ -187,7 +187,9 @@ class Task(ABC):
         """Moves ``context`` on by one step in place, after the reward: ``action`` (N, A), ``contacts`` (N, C)."""
         return None
 
-    def resample_drawn_context(self, context: Any, mask: torch.Tensor, generator: torch.Generator | None = None) -> None:
+    def resample_drawn_context(
+        self, context: Any, mask: torch.Tensor, generator: torch.Generator | None = None
+    ) -> None:
         """Draws the ``drawn_context`` afresh (ANYmal: a new command and its full resampling time) for the envs where
         ``mask`` (N,) bool is set, in place, without a host synchronisation; the imagination's command resampling
         (``mopo/imagination_events.py``). Only tasks with a ``drawn_context`` implement it.

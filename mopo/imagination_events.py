@@ -14,9 +14,10 @@ policy learns from, so that a gait that only works along the data's own trajecto
   reward and the model see no noise.
 
 All three are training events: every evaluation (:mod:`mopo.dynamics`, :mod:`mopo.selection`) runs the model
-undisturbed, as the simulator's evaluation runs MuJoCo (:func:`mopo.imagination_config.without_events`). Each is off by default; with all
-off nothing is drawn, so the imagination's other random streams are unchanged. Draws come from their own generator
-(seeded ``seed + EVENTS_SEED_OFFSET``), and each step is batched over all N envs with no host synchronisation.
+undisturbed, as the simulator's evaluation runs MuJoCo (:func:`mopo.imagination_config.without_events`). Each is
+off by default; with all off nothing is drawn, so the imagination's other random streams are unchanged. Draws come
+from their own generator (seeded ``seed + EVENTS_SEED_OFFSET``), and each step is batched over all N envs with no
+host synchronisation.
 """
 
 from __future__ import annotations

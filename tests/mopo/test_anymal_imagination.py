@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -247,7 +248,7 @@ def test_commands_are_resampled_inside_episodes_at_the_configured_interval(
         alive &= ~dones.bool()
         commands.append(env.context.command.clone())
     assert alive.any()
-    changed = [bool((after[alive] != before[alive]).all(dim=-1).all()) for before, after in zip(commands, commands[1:])]
+    changed = [bool((after[alive] != before[alive]).all()) for before, after in itertools.pairwise(commands)]
     # every env draws a new command after steps 3 and 6 and keeps it otherwise (the task's own 10 s never fire here)
     assert changed == [False, False, True, False, False, True]
 
@@ -297,4 +298,3 @@ def test_evaluations_run_the_model_without_training_events(anymal_world_model, a
     config = ImaginationConfig(num_envs=4, history=HISTORY, device="cpu", events=events)
     backend = WorldModelBackend(config, anymal_world_model, anymal_task, anymal_windows, None, 4)
     assert not backend.env.events.active
-
