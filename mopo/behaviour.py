@@ -48,7 +48,8 @@ def behaviour_at_starts(dataset: TrajectoryDataset, starts: np.ndarray, history:
 
     Returns:
         ``return_at_starts`` (mean over the complete starts, None when none is), ``complete_starts``, ``starts``,
-        ``reward_per_step_at_starts`` (over every recorded step within the horizon) and ``horizon``; or
+        ``reward_per_step_at_starts`` (over every recorded step within the horizon), ``horizon``, and per start
+        ``returns`` (K,) (the sum over its recorded steps, complete or not) and ``complete`` (K,) bools; or
         ``{"missing": ...}`` for a dataset without rewards.
     """
     if dataset.rewards is None:
@@ -70,6 +71,8 @@ def behaviour_at_starts(dataset: TrajectoryDataset, starts: np.ndarray, history:
         "starts": int(first.size),
         "reward_per_step_at_starts": float(rewards.sum() / max(int(steps.sum()), 1)),
         "horizon": horizon,
+        "returns": returns.tolist(),
+        "complete": complete.tolist(),
     }
 
 

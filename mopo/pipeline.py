@@ -5,11 +5,11 @@ simulator evaluation → report.
 finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, compared and
 swept cells with their ``cell.json``), an interrupted one continues from its checkpoint. The baseline
 (``world_model_baseline/``) trains on the same data with the same seed, and :mod:`mopo.compare` sets the two
-side by side in ``compare/``. After the sweep, ``diagnostics/`` evaluates the collection's final PPO policy beside
-every offline policy and replays the rewards (:mod:`mopo.diagnostics`, seconds). The ``report/`` folder holds what
-a reader wants: ``report.md`` (the comparison with its verdict first, then dataset, world-model accuracy, the sweep
-table, "Diagnostics: model or optimizer?", timings), the plots of every stage and the exact configs used
-(``configs/*.yaml``).
+side by side in ``compare/``. The sweep evaluates the collection's final PPO policy beside every offline policy
+(:mod:`mopo.yardstick`); ``diagnostics/`` reads those pairs and replays the rewards (:mod:`mopo.diagnostics`). The
+``report/`` folder holds what a reader wants: ``report.md`` (the comparison with its verdict first, then dataset,
+world-model accuracy, the sweep tables, "Diagnostics: model or optimizer?", timings), the plots of every stage and
+the exact configs used (``configs/*.yaml``).
 """
 
 from __future__ import annotations
@@ -166,10 +166,8 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         start = time.perf_counter()
         diagnostics = run_diagnostics(
             out / "diagnostics",
-            out / "collect" / "ppo_final.pt",
             dataset_path,
             out / "world_model",
-            sweep,
             cell,
             sweep_result["cells"],
             sorted({1, 8, 32, config.long_horizon} - {0}),
@@ -373,21 +371,14 @@ def _world_model_section(run_eval: dict[str, Any]) -> list[str]:
 
 
 def _sweep_section(sweep_result: dict[str, Any]) -> list[str]:
-    """The sweep's table, then the behaviour policy's numbers when a cell recorded them."""
-    lines = [
+    """The sweep's tables (the behaviour policy's checkpoint beside every cell, the data's continuation on its
+    complete starts) and verdict, as ``sweep.md`` has them."""
+    return [
         "## MOPO-PPO λ sweep (simulator evaluation from held-out starts)",
         "",
         Path(sweep_result["report"]["table"]).read_text().rstrip(),
         "",
     ]
-    behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
-    if behaviour:
-        lines += [
-            "Behaviour policy (the one that collected the data): "
-            + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
-            "",
-        ]
-    return lines
 
 
 def _mean(values: list[float]) -> float:

@@ -5,8 +5,10 @@ Inputs are the sweep's cell records (one per (λ, seed), see :func:`mopo.sweep.r
 ``metrics.jsonl``; outputs, all written atomically into the sweep folder:
 
 - ``sweep.csv``: one row per cell (with the derived columns of :func:`mopo.sweep_summary.cell_row`);
-- ``sweep.md``: mean ± std over seeds per (λ, κ), then the decision: where imagination and simulation separate,
-  the λ an offline rule picks beside the simulator's pick, and the verdict (:mod:`mopo.sweep_summary`);
+- ``sweep.md``: mean ± std over seeds per (λ, κ) with the behaviour policy's checkpoint measured as the offline
+  policy, the data's own continuation on the starts where it is complete (:mod:`mopo.yardstick`), then the
+  decision: where imagination and simulation separate, the λ an offline rule picks beside the simulator's pick,
+  and the verdict (:mod:`mopo.sweep_summary`);
 - ``sweep_summary.json``: the same numbers, picks and verdict as data;
 - ``returns_over_lambda.png``: imagined vs simulated return over λ (mean ± std over seeds);
 - ``gap_over_lambda.png``: imagined − simulated return over λ;
@@ -32,6 +34,8 @@ from mopo.lambda_rule import criterion_prediction, pick_offline, pick_simulated
 from mopo.sweep_summary import (
     behaviour_note,
     cell_row,
+    continuation_note,
+    continuation_table,
     iteration_curves,
     markdown_table,
     separation_iteration,
@@ -54,7 +58,14 @@ COLUMNS = (
     "simulated_episode_length",
     "state_rmse_mean",
     "behaviour_return",
+    "behaviour_imagined_return",
     "improvement",
+    "data_complete_starts",
+    "data_starts",
+    "data_return",
+    "data_behaviour_return",
+    "data_offline_return",
+    "data_improvement",
     "offline_return",
     "confident_return",
     "selected_iteration",
@@ -96,10 +107,13 @@ def sweep_decision(cells: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def sweep_table(cells: list[dict[str, Any]], decision: dict[str, Any] | None = None) -> str:
-    """Markdown: the per-(λ, κ) table with its notes, then the verdict paragraph."""
+    """Markdown: the per-(λ, κ) table with its notes, the data's continuation on its complete starts with its note,
+    then the verdict paragraph."""
     decision = decision or sweep_decision(cells)
     table = markdown_table(decision["summary"], decision["separation"], behaviour_note(cells))
-    return f"{table}\n**Verdict.** {decision['verdict']}\n"
+    continuation = continuation_table(decision["summary"], continuation_note(cells))
+    heading = "On the starts whose continuation is complete in the data:"
+    return f"{table}\n{heading}\n\n{continuation}\n**Verdict.** {decision['verdict']}\n"
 
 
 def sweep_csv(cells: list[dict[str, Any]]) -> str:

@@ -3,11 +3,13 @@
 ``mopo sweep --config configs/ant/mopo.yaml lambdas=[0,0.5,1,2,5] seeds=3`` trains one policy per
 (λ, seed) cell in the world model, evaluates it in the simulator from held-out starts, and writes
 ``cells/lambda_<λ>_seed_<s>/cell.json``. A cell whose ``cell.json`` exists is finished and skipped on a
-rerun; an interrupted cell resumes from its policy checkpoint. When all cells are done, the report
-(:mod:`mopo.report`) writes ``sweep.csv``, ``sweep.md`` and the PNG plots into the sweep folder.
+rerun; an interrupted cell resumes from its policy checkpoint. When all cells are done, the behaviour policy's
+checkpoint is evaluated by every cell's own final-evaluation config into ``behaviour/lambda_<λ>_seed_<s>.json``
+(read back on a rerun) and set beside the cell with the data's own continuation (:mod:`mopo.yardstick`); then the
+report (:mod:`mopo.report`) writes ``sweep.csv``, ``sweep.md`` and the PNG plots into the sweep folder.
 
-The sweep's own keys (``lambdas``, ``seeds``, ``sweep_dir``, ``final_eval_starts``) sit beside the
-MOPO-PPO run's keys in one config; everything else configures each cell's ``train-policy`` run.
+The sweep's own keys (``lambdas``, ``seeds``, ``sweep_dir``, ``final_eval_starts``, ``behaviour_policy``) sit
+beside the MOPO-PPO run's keys in one config; everything else configures each cell's ``train-policy`` run.
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from mopo.mopo_config import MopoConfig
 from mopo.report import write_sweep_report
 from mopo.sim_evaluator import SimEvalConfig
 from mopo.train import train_policy
+from mopo.yardstick import behaviour_checkpoint, cell_yardstick, evaluate_behaviour
 from worldmodel.config import ConfigFiles, config_data, from_dict, replace, to_dict
+from worldmodel.dataset import TrajectoryDataset
 from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_json, provenance
 from worldmodel.lock import FolderLock
@@ -44,6 +48,10 @@ class SweepConfig(CellsConfig):
     """Output folder: cells/, sweep.csv, sweep.md, plots."""
     final_eval_starts: int = bounded(64, low=1)
     """Held-out start states of each cell's final simulator evaluation."""
+    behaviour_policy: str = ""
+    """The behaviour policy's rsl-rl checkpoint every cell is set against (:mod:`mopo.yardstick`), e.g. an earlier
+    ``ppo/model_<iteration>.pt`` of the collection; empty takes the collection's ``ppo_final.pt`` beside the
+    dataset folder, and a dataset without one (an imported dataset) is reported as having no yardstick."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -82,7 +90,7 @@ def final_evaluation_config(
 ) -> EvaluateConfig:
     """The ``mopo evaluate`` config of a cell's final evaluation (its world model and imagination, λ included,
     ``final_eval_starts`` held-out starts, ``sim_eval_horizon`` steps, the cell's seed) for ``policy``: the cell's
-    run folder, or a yardstick evaluated exactly like it (the behaviour policy, :mod:`mopo.diagnostics`)."""
+    run folder, or a yardstick evaluated exactly like it (the behaviour policy, :mod:`mopo.yardstick`)."""
     return EvaluateConfig(
         policy=str(policy),
         world_model=config.world_model,
@@ -141,8 +149,40 @@ def run_cell(
     return record
 
 
+def with_yardsticks(
+    cells: list[dict[str, Any]], base: MopoConfig, sweep: SweepConfig, progress: ProgressCallback | None = None
+) -> list[dict[str, Any]]:
+    """The cells' records, each with its ``yardstick`` (:func:`mopo.yardstick.cell_yardstick`): the behaviour
+    checkpoint evaluated by the cell's own final-evaluation config into ``<sweep_dir>/behaviour/<cell>.json`` (a
+    report made by the same config is read back), and the data's continuation on the cell's starts.
+
+    Raises:
+        ConfigError: If ``sweep.behaviour_policy`` names a file that does not exist or cannot be evaluated here.
+    """
+    folder = Path(sweep.sweep_dir) / "behaviour"
+    datasets: dict[str, TrajectoryDataset] = {}
+    measured = []
+    for index, cell in enumerate(cells):
+        value, seed = cell["penalty_lambda"], cell["seed"]
+        offline = json.loads((Path(cell["run_dir"]) / "final_evaluation.json").read_text())
+        path = offline["setup"]["dataset"]
+        checkpoint, missing = behaviour_checkpoint(sweep.behaviour_policy, path)
+        behaviour = None
+        if checkpoint is not None:
+            if progress is not None:
+                progress({"lambda": value, "seed": seed, "cell": index, "cells": len(cells), "phase": "behaviour"})
+            out = folder / f"{cell_name(value, seed)}.json"
+            config = final_evaluation_config(cell_config(base, sweep, value, seed), sweep, seed, checkpoint, out)
+            behaviour = evaluate_behaviour(config)
+        if path not in datasets:
+            datasets[path] = TrajectoryDataset.open(path, verify=False)
+        measured.append({**cell, "yardstick": cell_yardstick(offline, behaviour, missing, datasets[path])})
+    return measured
+
+
 def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs every (λ, seed) cell (finished ones are read back), then writes the report.
+    """Runs every (λ, seed) cell (finished ones are read back), sets each beside its yardstick
+    (:func:`with_yardsticks`), then writes the report; the returned cells hold their ``yardstick``.
 
     The sweep folder is locked for the whole sweep (:class:`~worldmodel.lock.FolderLock`); each cell's
     ``train-policy`` run locks its own cell folder.
@@ -165,6 +205,6 @@ def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback |
             for penalty_lambda in sweep.lambdas
             for seed in range(sweep.seeds)
         ]
-        cells = run_cells(jobs, run_cell, sweep, progress)
+        cells = with_yardsticks(run_cells(jobs, run_cell, sweep, progress), base, sweep, progress)
         report = write_sweep_report(folder, cells)
     return {"sweep_dir": str(folder), "cells": cells, "report": report}

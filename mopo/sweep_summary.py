@@ -5,10 +5,14 @@ verdict computed from the numbers, its comparisons paired by seed (:mod:`mopo.pa
 Cells are :func:`mopo.sweep.run_cell`'s records; :func:`cell_row` derives what they do not hold directly:
 
 - ``u_ratio``: mean u / u_ref along the imagined evaluation rollouts (dimensionless, 1 = u_ref);
-- ``behaviour_return``: the behaviour policy's own return from the evaluation's start states at the same horizon,
-  from the dataset's recorded rewards (``behaviour.at_starts.return_at_starts``,
-  :func:`mopo.behaviour.behaviour_at_starts`); for a dataset without rewards (format 1) the proxy of its best mean
-  reward per step times the horizon (``behaviour.best_return_at_horizon``); ``improvement`` = simulated - behaviour;
+- ``behaviour_return``, ``behaviour_imagined_return``: the behaviour policy's checkpoint evaluated by the cell's own
+  final-evaluation config, in MuJoCo and in the world model (``yardstick``, :mod:`mopo.yardstick`);
+  ``improvement`` = simulated - behaviour, two evaluations from the same starts; None where no checkpoint was
+  evaluated (``behaviour_missing`` says why, and the table shows it);
+- ``data_return``, ``data_offline_return``, ``data_behaviour_return``: on the starts whose continuation is complete in
+  the data, the data's own continuation (recorded rewards) and the offline policy's and the checkpoint's MuJoCo
+  returns from exactly those starts; ``data_improvement`` = offline - data's continuation; ``data_complete_starts``
+  of ``data_starts``: how many;
 - ``offline_return``, ``selected_iteration``, ``regret``: the offline checkpoint selection (:mod:`mopo.selection`);
   ``confident_return``: the selected checkpoint's criterion of the offline λ rule (:mod:`mopo.lambda_rule`).
 
@@ -18,8 +22,10 @@ Rules, stated once (intervals are 95 % t-intervals over seeds; "measurably" mean
   with a permutation test that permutes λ within each seed (:func:`~mopo.paired_stats.permutation_trend`); it
   shrinks or grows only when |ρ| >= :data:`~mopo.paired_stats.TREND_MIN_RHO` and p <
   :data:`~mopo.paired_stats.TREND_LEVEL`, else there is no trend.
-- **Against the behaviour policy**: ``improvement`` is already a paired difference (the same starts, the same
-  horizon, per seed); a λ's policy beats the behaviour policy when its interval lies above 0.
+- **Against the behaviour policy**: ``improvement`` is already a paired difference (the checkpoint and the offline
+  policy from the same starts, over the same horizon, by the same evaluator, per seed); a λ's policy beats the
+  behaviour policy when its interval over seeds lies above 0. The data's continuation is not a yardstick of the
+  verdict: it covers another subset of starts than the evaluation (the second table shows it on its own subset).
 - **Separation** (:func:`separation_iteration`): the first simulator-evaluation iteration from which on the mean
   gap (imagined - simulated) exceeds :data:`SEPARATION_FRACTION` of |imagined| at every later evaluation.
 - **Offline λ pick** (:mod:`mopo.lambda_rule`): ranks λ by the confident return (the unpenalized imagined return
@@ -63,34 +69,53 @@ STATS = (
     "u_ratio",
     "imagined_episode_length",
     "behaviour_return",
+    "behaviour_imagined_return",
     "improvement",
     "selected_iteration",
     "regret",
+    "data_return",
+    "data_behaviour_return",
+    "data_offline_return",
+    "data_improvement",
 )
 """The per-cell numbers summarized as mean ± std over seeds, and kept per seed for the paired comparisons."""
+COUNTS = ("data_complete_starts", "data_starts")
+"""The per-cell counts summed over a row's seeds."""
 
 
 def cell_row(cell: dict[str, Any]) -> dict[str, Any]:
     """``cell`` with the derived columns of the module docstring (None where the cell lacks the inputs)."""
-    recorded = cell.get("behaviour") or {}
-    behaviour = (recorded.get("at_starts") or {}).get("return_at_starts")
-    if behaviour is None:  # a dataset without rewards (format 1): the per-step proxy
-        behaviour = recorded.get("best_return_at_horizon")
+    yardstick = cell.get("yardstick") or {}
+    data = yardstick.get("data") or {}
     selection = cell.get("selection") or {}
     u_ref, u_mean = cell.get("u_ref"), cell.get("uncertainty_mean")
-    simulated = cell.get("simulated_return")
+    simulated, behaviour = cell.get("simulated_return"), yardstick.get("simulated_return")
+    data_return, data_offline = data.get("data_return"), data.get("offline_simulated_return")
     return {
         **cell,
         "truncate_kappa": cell.get("truncate_kappa"),
         "u_ratio": u_mean / u_ref if u_ref and u_mean is not None else None,
         "behaviour_return": behaviour,
-        "improvement": simulated - behaviour if behaviour is not None and simulated is not None else None,
+        "behaviour_imagined_return": yardstick.get("imagined_return"),
+        "behaviour_missing": yardstick.get("missing", "not evaluated") if behaviour is None else None,
+        "improvement": _difference(simulated, behaviour),
+        "data_return": data_return,
+        "data_behaviour_return": data.get("behaviour_simulated_return"),
+        "data_offline_return": data_offline,
+        "data_improvement": _difference(data_offline, data_return),
+        "data_complete_starts": data.get("complete_starts"),
+        "data_starts": data.get("starts"),
         "offline_return": selection.get("selected_offline_return"),
         "confident_return": selection.get("selected_confident_return"),
         "selected_iteration": selection.get("selected_iteration"),
         "hindsight_iteration": selection.get("hindsight_iteration"),
         "regret": selection.get("regret"),
     }
+
+
+def _difference(value: float | None, reference: float | None) -> float | None:
+    """``value - reference``, None where either is missing."""
+    return None if value is None or reference is None else value - reference
 
 
 def _stats(values: list[Any]) -> tuple[float, float]:
@@ -107,7 +132,9 @@ def group_key(cell: dict[str, Any]) -> tuple[float, float | None]:
 
 def summarize(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (λ, κ), sorted by κ then λ: ``penalty_lambda``, ``truncate_kappa``, ``seeds``, a ``(mean, std)``
-    pair over the seeds for every key of :data:`STATS`, and ``per_seed``: ``{key: {seed: value}}`` of the same."""
+    pair over the seeds for every key of :data:`STATS`, the sums over the seeds of :data:`COUNTS`,
+    ``behaviour_missing`` (why a seed's checkpoint was not evaluated, None when every seed's was), and ``per_seed``:
+    ``{key: {seed: value}}`` of :data:`STATS`."""
     rows = [cell_row(cell) for cell in cells]
     keys = sorted({group_key(row) for row in rows}, key=lambda k: (-np.inf if k[1] is None else k[1], k[0]))
     summary = []
@@ -115,8 +142,18 @@ def summarize(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
         group = [row for row in rows if group_key(row) == key]
         stats = {name: _stats([row.get(name) for row in group]) for name in STATS}
         per_seed = {name: {row["seed"]: row.get(name) for row in group} for name in STATS}
+        counts = {name: sum(row.get(name) or 0 for row in group) for name in COUNTS}
+        missing = next((row["behaviour_missing"] for row in group if row["behaviour_missing"]), None)
         summary.append(
-            {"penalty_lambda": key[0], "truncate_kappa": key[1], "seeds": len(group), **stats, "per_seed": per_seed}
+            {
+                "penalty_lambda": key[0],
+                "truncate_kappa": key[1],
+                "seeds": len(group),
+                **stats,
+                **counts,
+                "behaviour_missing": missing,
+                "per_seed": per_seed,
+            }
         )
     return summary
 
@@ -215,23 +252,24 @@ def _gap_sentence(summary: list[dict[str, Any]]) -> str:
 def _behaviour_sentence(summary: list[dict[str, Any]]) -> str:
     known = [row for row in summary if np.isfinite(row["improvement"][0])]
     if not known:
-        return "The behaviour policy's return is unknown (no behaviour.jsonl beside the dataset); nothing is compared."
+        reason = next((row["behaviour_missing"] for row in summary if row["behaviour_missing"]), "not evaluated")
+        return f"The behaviour policy was not evaluated ({reason}), so no λ's offline policy is compared with it."
     intervals = {_label(row): _seed_interval(row, "improvement") for row in known}
     beats = [label for label, interval in intervals.items() if judge(interval, "higher") == "better"]
+    yardstick = (
+        "the behaviour policy's checkpoint, evaluated as the offline policy from the same starts (simulated - "
+        f"behaviour per seed, {100 * CONFIDENCE:.0f}% t-interval"
+    )
     if beats:
         names = ", ".join(
             f"{label} ({describe(intervals[label], '{:+.3g}')}, {_seeds(intervals[label])})" for label in beats
         )
-        return (
-            "The offline policy measurably beats the behaviour behind the data (its continuation in the data, see the "
-            f"note; simulated - behaviour per seed, {100 * CONFIDENCE:.0f}% t-interval above 0) at {names}."
-        )
+        return f"The offline policy measurably beats {yardstick} above 0) at {names}."
     best = max(known, key=lambda row: row["improvement"][0])
     interval = intervals[_label(best)]
     return (
-        "No λ's offline policy measurably beats the behaviour behind the data (its continuation in the data, see the "
-        f"note); the best is {_label(best)} with simulated - behaviour = {describe(interval, '{:+.3g}')} over "
-        f"{_seeds(interval)}, {judge(interval, 'higher')}."
+        f"No λ's offline policy measurably beats {yardstick}); the best is {_label(best)} with simulated - behaviour "
+        f"= {describe(interval, '{:+.3g}')} over {_seeds(interval)}, {judge(interval, 'higher')}."
     )
 
 
@@ -269,46 +307,111 @@ TABLE = (
     ("gap", "gap (imagined − sim)"),
     ("u_ratio", "mean u/u_ref"),
     ("imagined_episode_length", "imagined length"),
-    ("behaviour_return", "behaviour @ horizon"),
+    ("behaviour_return", "behaviour: simulated"),
+    ("behaviour_imagined_return", "behaviour: imagined"),
     ("improvement", "sim − behaviour"),
     ("selected_iteration", "selected iteration"),
     ("regret", "selection regret"),
 )
 """The Markdown table's columns after λ (and κ) and seeds."""
+BEHAVIOUR_COLUMNS = ("behaviour_return", "behaviour_imagined_return", "improvement", "data_behaviour_return")
+"""The columns that read the behaviour checkpoint: "no checkpoint" where it was not evaluated."""
+CONTINUATION_TABLE = (
+    ("data_return", "data's continuation"),
+    ("data_behaviour_return", "behaviour: simulated"),
+    ("data_offline_return", "offline policy: simulated"),
+    ("data_improvement", "offline − data's continuation"),
+)
+"""The columns of the second table, on the starts whose continuation is complete in the data, after the count."""
+
+
+def _yardsticks(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [cell.get("yardstick") or {} for cell in cells]
+
+
+def _span(values: set[int]) -> str:
+    """``"32"`` or ``"16–32"``: one count, or the range of several."""
+    return str(min(values)) if len(values) == 1 else f"{min(values)}–{max(values)}"
 
 
 def behaviour_note(cells: list[dict[str, Any]]) -> str:
-    """The table's note on its behaviour column, written from the source the cells' numbers came from
-    (:func:`cell_row`): the data's own continuation over the starts where it is complete, or the training-log proxy."""
-    at_starts = [((cell.get("behaviour") or {}).get("at_starts") or {}) for cell in cells]
-    complete = [a for a in at_starts if a.get("return_at_starts") is not None]
-    if complete and len(complete) == len(cells):
-        kept, starts = sum(a["complete_starts"] for a in complete), sum(a["starts"] for a in complete)
-        return (
-            "Behaviour @ horizon: the data's own continuation from the cells' starts, summed from the recorded rewards "
-            f"over the {kept} of {starts} starts whose continuation is complete in the data (segments cut before the "
-            "horizon are left out, so it is another subset of starts than the policy's return and biased toward "
-            "early terminations); the behaviour policy evaluated exactly as the offline policy is `mopo evaluate "
-            "policy=<collection>/ppo_final.pt` (the pipeline's diagnostics)."
+    """The main table's note on its behaviour columns, written from the cells' yardsticks (:mod:`mopo.yardstick`):
+    which checkpoint, at which rsl-rl iteration, measured how; or why none was evaluated."""
+    yardsticks = _yardsticks(cells)
+    evaluated = [y for y in yardsticks if y.get("behaviour_policy")]
+    missing = sorted({y.get("missing") or "not evaluated" for y in yardsticks if not y.get("behaviour_policy")})
+    parts = []
+    if evaluated:
+        policies = dict.fromkeys((y["behaviour_policy"], y.get("iteration")) for y in evaluated)
+        names = ", ".join(
+            f"`{policy}`" + ("" if iteration is None else f" (rsl-rl iteration {iteration})")
+            for policy, iteration in policies
         )
-    return (
-        "Behaviour @ horizon: where the data gives no complete continuation from the starts, the behaviour policy's "
-        "best mean reward per step in its training log × horizon (a proxy, not measured from these starts)."
+        starts, horizons = {y["starts"] for y in evaluated}, {y["horizon"] for y in evaluated}
+        parts.append(
+            f"Behaviour: the behaviour policy's checkpoint {names}, evaluated by each cell's own final-evaluation "
+            f"config (the same evaluator, deterministic actions, the same {_span(starts)} held-out starts per seed, "
+            f"{_span(horizons)} steps, world model and imagination with the cell's λ): simulated in MuJoCo, imagined "
+            "in the world model. Sim − behaviour: the offline policy's MuJoCo return minus the checkpoint's, from the "
+            f"same starts, per seed ({len(evaluated)} of {len(yardsticks)} cells)."
+        )
+    if missing:
+        where = "" if not evaluated else f" in {len(yardsticks) - len(evaluated)} of {len(yardsticks)} cells"
+        parts.append(
+            f"Behaviour{where}: no checkpoint, not evaluated ({'; '.join(missing)}); its columns say so instead of "
+            "taking a number from another source."
+        )
+    return " ".join(parts)
+
+
+def continuation_note(cells: list[dict[str, Any]]) -> str:
+    """The second table's note, written from the cells' yardsticks: what the data's continuation sums, on which
+    starts, and what the policies' columns there are; or why the data gives none."""
+    data = [y.get("data") or {} for y in _yardsticks(cells)]
+    missing = sorted({d["missing"] for d in data if d.get("missing")})
+    if missing and len(missing) == len(data):
+        return f"The data's continuation: none ({'; '.join(missing)})."
+    horizons = {y["horizon"] for y in _yardsticks(cells) if "horizon" in y}
+    horizon = _span(horizons) if horizons else "the evaluation's"
+    text = (
+        f"The data's continuation: the sum of the dataset's recorded rewards over the {horizon} steps after each "
+        "start, on the starts whose continuation is complete in the data (the segment holds those steps, or ends in "
+        "a termination within them; segments cut at their cap are left out, which keeps the early terminations, so "
+        "this subset leans low). Behaviour and offline policy: their MuJoCo returns from the same evaluations as "
+        "the table above, averaged over exactly these starts. Complete starts: summed over the row's seeds; mean ± "
+        "std over seeds."
     )
+    if missing:
+        text += f" Cells without it: {'; '.join(missing)}."
+    return text
+
+
+def _cell_text(row: dict[str, Any], key: str) -> str:
+    if key in BEHAVIOUR_COLUMNS and not np.isfinite(row[key][0]) and row["behaviour_missing"]:
+        return "no checkpoint"
+    return _pm(row[key])
+
+
+def _head(summary: list[dict[str, Any]], titles: list[str]) -> tuple[bool, list[str]]:
+    with_kappa = any(row["truncate_kappa"] is not None for row in summary)
+    head = ["λ", *(["κ"] if with_kappa else []), "seeds", *titles]
+    return with_kappa, ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+
+def _row_start(row: dict[str, Any], with_kappa: bool) -> list[str]:
+    kappa = [] if not with_kappa else ["—" if row["truncate_kappa"] is None else f"{row['truncate_kappa']:g}"]
+    return [f"{row['penalty_lambda']:g}", *kappa, str(row["seeds"])]
 
 
 def markdown_table(
     summary: list[dict[str, Any]], separation: dict[tuple[float, float | None], int | None], behaviour: str = ""
 ) -> str:
     """One row per (λ, κ), mean ± std over seeds, with the separation iteration and the notes that define them;
-    ``behaviour`` is the behaviour column's note (:func:`behaviour_note`)."""
-    with_kappa = any(row["truncate_kappa"] is not None for row in summary)
-    head = ["λ", *(["κ"] if with_kappa else []), "seeds", *(title for _, title in TABLE), "separates at"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    ``behaviour`` is the behaviour columns' note (:func:`behaviour_note`)."""
+    with_kappa, lines = _head(summary, [*(title for _, title in TABLE), "separates at"])
     for row in summary:
-        kappa = [] if not with_kappa else ["—" if row["truncate_kappa"] is None else f"{row['truncate_kappa']:g}"]
         split = separation.get((row["penalty_lambda"], row["truncate_kappa"]))
-        cells = [f"{row['penalty_lambda']:g}", *kappa, str(row["seeds"]), *(_pm(row[key]) for key, _ in TABLE)]
+        cells = [*_row_start(row, with_kappa), *(_cell_text(row, key) for key, _ in TABLE)]
         lines.append("| " + " | ".join([*cells, "—" if split is None else str(split)]) + " |")
     notes = (
         "Returns over the evaluation horizon from the held-out starts of the final simulator evaluation of the "
@@ -322,3 +425,16 @@ def markdown_table(
         f"{100 * SEPARATION_FRACTION:.0f}% of |imagined return| (— : never)."
     )
     return "\n".join(lines) + "\n\n" + notes + "\n"
+
+
+def continuation_table(summary: list[dict[str, Any]], note: str = "") -> str:
+    """The second table: per (λ, κ), on the starts whose continuation is complete in the data, their count, the
+    data's continuation and both policies' MuJoCo returns (mean ± std over seeds); ``note`` is
+    :func:`continuation_note`."""
+    titles = ["complete starts", *(title for _, title in CONTINUATION_TABLE)]
+    with_kappa, lines = _head(summary, titles)
+    for row in summary:
+        count = f"{row['data_complete_starts']} of {row['data_starts']}"
+        cells = [*_row_start(row, with_kappa), count, *(_cell_text(row, key) for key, _ in CONTINUATION_TABLE)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n" + note + "\n"

@@ -191,3 +191,4 @@ def test_behaviour_return_from_the_starts(tmp_path: Path) -> None:
     assert result["complete_starts"] == 2 and result["starts"] == 3
     assert result["return_at_starts"] == pytest.approx((6.0 + 50.0) / 2)
     assert result["reward_per_step_at_starts"] == pytest.approx((6.0 + 6.0 + 50.0) / (3 + 1 + 2))
+    assert result["returns"] == pytest.approx([6.0, 6.0, 50.0]) and result["complete"] == [True, False, True]

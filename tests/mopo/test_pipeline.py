@@ -62,18 +62,24 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
         assert (out / "report" / name).stat().st_size > 0
     for stage in ("collect", "world_model", "baseline_world_model", "sweep", "pipeline"):
         assert (out / "report" / "configs" / f"{stage}.yaml").exists()
-    # The diagnostics: the behaviour policy evaluated as each cell's policy was (same starts, imagination, λ), and
-    # the reward replay, between the sweep and the timings.
+    # The diagnostics: the behaviour policy evaluated as each cell's policy was (same starts, imagination, λ), by the
+    # sweep for its yardstick and read from there, and the reward replay, between the sweep and the timings.
     sections = ("## MOPO-PPO λ sweep", "## Diagnostics: model or optimizer?", "### Reward replay", "## Time per stage")
     assert [report.index(section) for section in sections] == sorted(report.index(section) for section in sections)
+    assert f"checkpoint `{out / 'collect' / 'ppo_final.pt'}`" in report and "sim − behaviour" in report
+    assert "On the starts whose continuation is complete in the data" in report
     for name in ("lambda_0_seed_0", "lambda_1_seed_0"):
-        behaviour = json.loads((out / "diagnostics" / "behaviour" / f"{name}.json").read_text())
+        behaviour = json.loads((out / "sweep" / "behaviour" / f"{name}.json").read_text())
         offline = json.loads((out / "sweep" / "cells" / name / "final_evaluation.json").read_text())
         assert behaviour["setup"]["policy_metadata"]["kind"] == "behaviour_policy"
         for key in ("start_rows", "eval", "penalty_lambda", "penalty", "world_model"):
             assert behaviour["setup"][key] == offline["setup"][key], key
     diagnostics = json.loads((out / "diagnostics" / "diagnostics.json").read_text())
     assert [pair["penalty_lambda"] for pair in diagnostics["pairs"]] == [0.0, 1.0]
+    assert diagnostics["checkpoint"] == str(out / "collect" / "ppo_final.pt") and diagnostics["missing"] is None
+    for pair, name in zip(diagnostics["pairs"], ("lambda_0_seed_0", "lambda_1_seed_0"), strict=True):  # one seed
+        behaviour = json.loads((out / "sweep" / "behaviour" / f"{name}.json").read_text())
+        assert pair["behaviour"]["simulated_return"] == pytest.approx(behaviour["simulated"]["return_mean"])
     assert diagnostics["reward_replay"]["data_agrees"] is True  # Ant: the total row by row
 
     # A rerun skips every finished stage: no collection, no world-model or policy training.

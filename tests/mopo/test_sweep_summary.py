@@ -11,8 +11,35 @@ import numpy as np
 import pytest
 
 from mopo.lambda_rule import pick_offline, pick_simulated
-from mopo.report import sweep_decision
-from mopo.sweep_summary import behaviour_note, markdown_table, separation_iteration, summarize
+from mopo.report import sweep_decision, sweep_table
+from mopo.sweep_summary import (
+    behaviour_note,
+    continuation_note,
+    continuation_table,
+    markdown_table,
+    separation_iteration,
+    summarize,
+)
+
+
+def yardstick(behaviour: float | None = 10.0, complete: int = 4, starts: int = 32) -> dict:
+    """A cell's yardstick (mopo.yardstick.cell_yardstick): the checkpoint's returns (None: no checkpoint) and the
+    data's continuation on ``complete`` of ``starts`` starts."""
+    evaluated = behaviour is not None
+    data = {"starts": starts, "complete_starts": complete, "data_return": -4.0 if complete else None}
+    data["offline_simulated_return"] = 1.0 if complete else None
+    data["behaviour_simulated_return"] = 2.0 if complete and evaluated else None
+    return {
+        "behaviour_policy": "/runs/collect/ppo_final.pt" if evaluated else None,
+        "missing": None if evaluated else "no behaviour checkpoint: /data/ppo_final.pt does not exist",
+        "iteration": 65 if evaluated else None,
+        "imagined_return": behaviour + 1.0 if evaluated else None,
+        "imagined_penalized_return": behaviour if evaluated else None,
+        "simulated_return": behaviour,
+        "starts": starts,
+        "horizon": 160,
+        "data": data,
+    }
 
 
 def cell(
@@ -36,7 +63,7 @@ def cell(
         "uncertainty_mean": 0.2,
         "u_ref": 0.4,
         "imagined_episode_length": 100.0,
-        "behaviour": {"best_return_at_horizon": 10.0},
+        "yardstick": yardstick(),
         "selection": {
             "selected_iteration": 4,
             "selected_offline_return": offline,
@@ -88,7 +115,8 @@ def test_verdict_shrinking_gap_and_a_policy_that_beats_the_behaviour() -> None:
     assert "over 3 seeds at each λ: λ=0: 9.2 [8.7, 9.7], λ=0.5" in text  # 9, 9.2, 9.4: ± 4.303 * 0.2 / sqrt(3)
     assert "Imagination overestimates measurably at every λ (gap > 0)." in text
     # simulated - behaviour = 2, 3, 4 per seed: 3 ± 4.303 / sqrt(3)
-    assert "measurably beats the behaviour behind the data" in text and "λ=0 (+3 [+0.516, +5.48]" in text
+    assert "measurably beats the behaviour policy's checkpoint, evaluated as the offline policy from the same" in text
+    assert "λ=0 (+3 [+0.516, +5.48]" in text
     # the criterion 5 - λ against simulated returns that differ by seed only: no rank agreement, no recommendation
     assert "does not predict the simulated return on this sweep (Spearman ρ = +0.00 with the simulated return" in text
     assert "so no λ is recommended offline" in text and "On this data pick" not in text
@@ -108,7 +136,7 @@ def test_verdict_needs_a_measurable_trend_and_difference() -> None:
     text = sweep_decision(few)["verdict"]
     assert "|gap| shows no trend over λ (Spearman ρ = +1.00 over 3 cells of 3 λ values, permutation p = 0.33" in text
     assert "exact over all 6 arrangements" in text
-    assert "No λ's offline policy measurably beats the behaviour behind the data" in text
+    assert "No λ's offline policy measurably beats the behaviour policy's checkpoint" in text
     assert "over 1 seed, one seed: no comparison." in text
     assert "does not predict" in text  # equal criteria rank nothing
     # Over 5 λ values a perfect order is 2 of 120 orders: it grows.
@@ -145,7 +173,8 @@ def test_table_columns_and_curves(tmp_path: Path) -> None:
         "gap (imagined − sim)",
         "mean u/u_ref",
         "imagined length",
-        "behaviour @ horizon",
+        "behaviour: simulated",
+        "behaviour: imagined",
         "sim − behaviour",
         "selection regret",
         "separates at",
@@ -155,16 +184,6 @@ def test_table_columns_and_curves(tmp_path: Path) -> None:
     assert table.splitlines()[2].endswith("| 10 |")
     kappa = [{**c, "truncate_kappa": 3.0} for c in cells]
     assert "| κ |" in markdown_table(summarize(kappa), {})
-
-
-def test_the_behaviour_note_names_the_source_and_the_starts_it_covers() -> None:
-    at = {"return_at_starts": 0.2, "complete_starts": 4, "starts": 32}
-    note = behaviour_note(
-        [{"behaviour": {"at_starts": at}}, {"behaviour": {"at_starts": {**at, "complete_starts": 2}}}]
-    )
-    assert "over the 6 of 64 starts whose continuation is complete" in note and "ppo_final.pt" in note
-    proxy = behaviour_note([{"behaviour": {"best_return_at_horizon": 1.0, "at_starts": {"missing": "no rewards"}}}])
-    assert "best mean reward per step in its training log" in proxy and "of 32 starts" not in proxy
 
 
 def test_the_lambda_criterion_recommends_only_where_it_predicts() -> None:
@@ -194,3 +213,30 @@ def test_the_lambda_criterion_recommends_only_where_it_predicts() -> None:
     reversed_decision = sweep_decision(reversed_cells)
     assert not reversed_decision["criterion_prediction"]["predicts"] and reversed_decision["offline_pick"] is None
     assert "does not predict the simulated return on this sweep (Spearman ρ = -0." in reversed_decision["verdict"]
+
+
+def test_the_notes_name_the_checkpoint_and_the_starts_the_continuation_covers() -> None:
+    cells = [cell(0.0, 0, 1.0, 1.0, 3.0), {**cell(0.0, 1, 1.0, 1.0, 3.0), "yardstick": yardstick(complete=2)}]
+    note = behaviour_note(cells)
+    assert "checkpoint `/runs/collect/ppo_final.pt` (rsl-rl iteration 65)" in note
+    assert "the same 32 held-out starts per seed, 160 steps" in note and "(2 of 2 cells)" in note
+    summary = summarize(cells)
+    table = continuation_table(summary, continuation_note(cells))
+    # the count sums the seeds' complete starts; each policy's column is its mean over exactly those starts
+    assert "| 0 | 2 | 6 of 64 | -4 ± 0 | 2 ± 0 | 1 ± 0 | 5 ± 0 |" in table
+    assert "over the 160 steps after each start, on the starts whose continuation is complete" in table
+    rewardless = [{**cells[0], "yardstick": {**yardstick(), "data": {"starts": 32, "complete_starts": 0}}}]
+    rewardless[0]["yardstick"]["data"]["missing"] = "stores no rewards (dataset format 1)"
+    assert continuation_note(rewardless) == "The data's continuation: none (stores no rewards (dataset format 1))."
+
+
+def test_without_a_checkpoint_the_table_and_verdict_say_so() -> None:
+    cells = [{**cell(lam, seed, 1.0, 1.0, 3.0), "yardstick": yardstick(None)} for lam in (0.0, 1.0) for seed in (0, 1)]
+    text = sweep_table(cells)
+    main = text.splitlines()[2]
+    assert main.count("no checkpoint") == 3  # behaviour simulated, imagined, and sim − behaviour
+    reason = "(no behaviour checkpoint: /data/ppo_final.pt does not exist)"
+    assert f"Behaviour: no checkpoint, not evaluated {reason}" in text
+    assert f"The behaviour policy was not evaluated {reason}, so no λ's offline policy is compared" in text
+    # the data's continuation stays, with the offline policy on the same starts and no behaviour column value
+    assert "| 0 | 2 | 8 of 64 | -4 ± 0 | no checkpoint | 1 ± 0 | 5 ± 0 |" in text
