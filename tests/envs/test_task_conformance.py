@@ -1,10 +1,13 @@
 """Every built-in task against its own simulator, on real random-action steps: the contract of ``envs.task.Task``.
 
-One parametrized file checks what all tasks promise (shared/DESIGN.md: one reward and termination for the
-simulator and the imagination): shapes and layout, ``set_state`` round trips, reward terms that sum to the total
-and match the simulator's own reward terms, termination equal to the simulator's, and batched results equal to
-row-by-row ones. Task-specific facts (which gymnasium info key holds which term, what the simulator feeds the
-reward) are in :data:`SIMULATOR_TERMS` and :func:`step_keywords`, nowhere else.
+One parametrized file checks what all tasks promise (DESIGN.md: one reward and termination for the simulator and
+the imagination): shapes and layout, ``set_state`` round trips, reward terms that sum to the total and match the
+simulator's own reward terms, termination equal to the simulator's, and batched results equal to row-by-row ones.
+Task-specific facts (which gymnasium info key holds which term, what the simulator feeds the reward) are in
+:data:`SIMULATOR_TERMS` and :func:`step_keywords`, nowhere else. ANYmal's batched simulator computes its reward
+with the task's own function, so there "the simulator's own reward" is an implementation written apart from the
+task, in NumPy from MuJoCo's data and Isaac Lab's reward table (``tests/envs/anymal_reference.py``), fed the
+simulator's physics states of every step (:func:`physics_snapshot`).
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ import numpy as np
 import pytest
 import torch
 
+from envs.batched_sim import BatchedSim
 from envs.task import ENTRY_POINT_GROUP, Task, make_task, task_names
+from tests.envs.anymal_reference import ReferenceReward
 
 BUILTIN_TASKS = ("ant", "ant27", "anymal", "halfcheetah")
 STEPS = 300
@@ -48,6 +53,13 @@ def step_keywords(task: Task, env: gymnasium.Env, info: dict, context: Any) -> t
     base_contact = task.physics_base_contact(env.unwrapped.sim.sensordata)  # type: ignore[attr-defined]
     contacts = torch.as_tensor(info["contacts"], dtype=torch.float64)[None]
     return {"context": context, "contacts": contacts}, {"base_contact": torch.as_tensor(base_contact)}
+
+
+def physics_snapshot(env: gymnasium.Env) -> tuple[np.ndarray, np.ndarray] | None:
+    """The full physics state and the last sensor values of a batched simulator (ANYmal's ``BatchedTaskEnv``), copied;
+    None for gymnasium envs, whose own reward the info keys carry."""
+    sim = getattr(env.unwrapped, "sim", None)
+    return (sim.states[0].copy(), sim.sensordata[0].copy()) if isinstance(sim, BatchedSim) else None
 
 
 def simulator_context(env: gymnasium.Env) -> Any:
@@ -84,6 +96,10 @@ class Rollout:
     infos: list[dict]
     reward_keywords: list[dict]
     terminated_keywords: list[dict]
+    physics: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]
+    """Per step: the batched simulator's physics state before and after it and the sensors after (None else)."""
+    resets: np.ndarray
+    """(STEPS,) bool: the env was reset after the step."""
 
 
 _ROLLOUTS: dict[str, Rollout] = {}
@@ -98,17 +114,24 @@ def rollout(name: str) -> Rollout:
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high
-    rows: dict[str, list] = {key: [] for key in ("s", "a", "s2", "r", "term", "info", "rkw", "tkw")}
+    keys = ("s", "a", "s2", "r", "term", "info", "rkw", "tkw", "physics", "reset")
+    rows: dict[str, list] = {key: [] for key in keys}
     for _ in range(STEPS):
         action = rng.uniform(low, high)
         context = simulator_context(env)
-        state = task.state_from_env(env, obs)
+        state, before = task.state_from_env(env, obs), physics_snapshot(env)
         obs, reward, terminated, truncated, info = env.step(action)
         reward_kw, terminated_kw = step_keywords(task, env, info, context)
-        values = (state, action, task.state_from_env(env, obs), reward, terminated, info, reward_kw, terminated_kw)
-        for key, value in zip(rows, values, strict=True):
+        after = physics_snapshot(env)
+        physics = None if before is None or after is None else (before[0], *after)
+        reset = terminated or truncated
+        values = (
+            *(state, action, task.state_from_env(env, obs), reward, terminated, info),
+            *(reward_kw, terminated_kw, physics, reset),
+        )
+        for key, value in zip(keys, values, strict=True):
             rows[key].append(value)
-        if terminated or truncated:
+        if reset:
             obs, _ = env.reset()
     env.close()
     _ROLLOUTS[name] = Rollout(
@@ -117,6 +140,8 @@ def rollout(name: str) -> Rollout:
         rows["info"],
         rows["rkw"],
         rows["tkw"],
+        rows["physics"],
+        np.asarray(rows["reset"]),
     )
     return _ROLLOUTS[name]
 
@@ -128,6 +153,20 @@ def as_tensor(array: np.ndarray) -> torch.Tensor:
 def batched_reward(data: Rollout) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     keywords = batch_keywords(data.reward_keywords)
     return data.task.reward(as_tensor(data.states), as_tensor(data.actions), as_tensor(data.next_states), **keywords)
+
+
+def reference_terms(data: Rollout) -> dict[str, np.ndarray]:
+    """The reference's weighted terms (STEPS,) of every recorded step, from the simulator's physics states, the
+    applied actions and the commands it reported, reset where the simulator was."""
+    reference = ReferenceReward(data.task.model)  # type: ignore[attr-defined]  # a batched task has its MjModel
+    rows = []
+    for physics, action, info, reset in zip(data.physics, data.actions, data.infos, data.resets, strict=True):
+        assert physics is not None, f"{data.task.name}: its simulator exposes no physics state"
+        applied = np.clip(action, -data.task.action_limit, data.task.action_limit)  # type: ignore[attr-defined]
+        rows.append(reference.step(*physics, applied, info["command"]))
+        if reset:
+            reference.reset()
+    return {term: np.array([row[term] for row in rows]) for term in rows[0]}
 
 
 parametrize_tasks = pytest.mark.parametrize("name", BUILTIN_TASKS)
@@ -234,15 +273,21 @@ def test_reward_terms_sum_to_the_total_and_match_the_simulator(name: str) -> Non
         # Tolerance 1e-5: inputs are rounded to float32 (as in the dataset); every term is a velocity or a sum of
         # <= 78 squares of values <= 1, so float32 rounding stays below ~1e-6.
         np.testing.assert_allclose(terms[term], [info[key] for info in data.infos], atol=1e-5, err_msg=term)
+    simulator_rewards = data.rewards
     if exact or approximate:
         assert set(terms) == set(exact) | set(approximate), "every term is compared with the simulator's"
-    else:  # the simulator's reward is the task's own function (ANYmal's batched simulator): its terms, exactly
+    else:  # ANYmal: the batched simulator's reward is the task's own; compare with the reference, term by term
+        reference = reference_terms(data)
+        assert set(reference) == set(terms), "every term is compared with the reference's"
         for term, values in terms.items():
-            np.testing.assert_allclose(values, [info["terms"][term] for info in data.infos], rtol=1e-5, atol=1e-6)
+            # Tolerance: the task reads float32 states (as the dataset stores them), the reference MuJoCo's float64.
+            np.testing.assert_allclose(values, reference[term], rtol=1e-5, atol=1e-7, err_msg=term)
+            assert np.abs(reference[term]).max() > 0, f"{term} never moved in {STEPS} random steps"
+        simulator_rewards = np.sum(list(reference.values()), axis=0)
     shift = sum((terms[term] for term in approximate), torch.zeros(STEPS))
     simulator_shift = np.sum([[info[key] for info in data.infos] for key in approximate.values()], axis=0)
     # Tolerance: float32 rounding of the inputs as above, relative for ANYmal's larger terms.
-    np.testing.assert_allclose(total - shift, data.rewards - simulator_shift, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(total - shift, simulator_rewards - simulator_shift, rtol=1e-5, atol=1e-5)
     for term, key in approximate.items():
         simulator = np.array([info[key] for info in data.infos])
         rmse = float(np.sqrt(np.mean((terms[term].numpy() - simulator) ** 2)))
