@@ -56,8 +56,17 @@ ensemble:
           activation: elu
           obs_normalization: true
       transitions: 101376
-      state_mean: null
-      state_std: null
+      state_mean: [-0.008728, 0.02488, 0.02009, 0.03572, 0.002552, 0.05747, -0.00708,
+        0.01392, -0.9692, 0.006399, 0.05835, -0.05282, 0.04054, 0.07337, -0.004945,
+        0.01326, -0.074, 0.03889, -0.02499, -0.1021, 0.05452, -0.01142, -0.02415,
+        -0.2149, 0.008713, -0.02738, -0.2196, -0.0235, 0.02316, 0.2016, 0.01387, 0.02194,
+        0.2077, -0.952, -7.172, 13.38, 1.423, -10.6, 14.05, -3.338, 11.22, -14.11,
+        2.838, 9.621, -11.35]
+      state_std: [0.2994, 0.3317, 0.3272, 2.4, 1.017, 0.8856, 0.08664, 0.1912, 0.1275,
+        0.182, 0.1965, 0.2052, 0.1745, 0.1948, 0.1969, 0.1874, 0.2, 0.2182, 0.171,
+        0.1738, 0.2202, 4.394, 3.975, 6.861, 4.162, 3.602, 6.572, 4.141, 3.871, 6.811,
+        4.383, 3.786, 6.932, 52.9, 54.99, 33.65, 52.28, 54.78, 33.99, 51.49, 55.49,
+        34.63, 51.28, 55.61, 32.98]
   per_run:
   - anchor@2: 0.020661776536144316
     anchor@4: 0.033544650534167886
@@ -77,7 +86,10 @@ ensemble:
   - runs/calibrate/anymal_quick/seed_2
   warmup: [25, 5]
   calibrate_config:
-    train_config: configs/anymal/wm_fixed32_quick.yaml
+    train_config:
+    - configs/anymal/wm.yaml
+    - configs/wm/fixed32.yaml
+    - configs/anymal/wm_quick.yaml
     train_overrides: []
     seeds: 3
     anchors: [2, 4, 6, 8]
@@ -87,10 +99,8 @@ ensemble:
     python: 3.11.7
     mopo-wm: 0.1.0
     torch: 2.13.0+cpu
-    rsl-rl-lib: 5.5.1
+    rsl-rl-lib: 6.1.0
     gymnasium: 1.4.0
     mujoco: 4.1.0
     numpy: 2.4.6
     tensordict: 0.15.7
-  calibrated: 2026-12-16, mopo calibrate --config configs/anymal/calibrate_quick.yaml
-    (3 seeds) on this dataset

@@ -18,11 +18,20 @@ import yaml
 
 from tests.worldmodel.test_trainer import TINY, tiny_config, write_linear_dataset
 from worldmodel.calibrate import CalibrateConfig, calibrate
+from worldmodel.config import from_dict, load_config
 from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_kind import RUN_KEYS, dataset_kind
+from worldmodel.dataset_format import DatasetMeta
+from worldmodel.dataset_kind import RUN_KEYS, check_kind, dataset_kind
 from worldmodel.dataset_writer import DatasetWriter
 from worldmodel.errors import ConfigError
-from worldmodel.thresholds import ThresholdSourceWarning, dataset_id, lookup_threshold, read_thresholds
+from worldmodel.thresholds import (
+    ThresholdSourceWarning,
+    dataset_id,
+    estimator_key,
+    lookup_threshold,
+    read_thresholds,
+)
+from worldmodel.train_config import TrainConfig, resolve_schedule
 from worldmodel.trainer import Trainer
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -236,3 +245,72 @@ def test_malformed_source_is_refused(data: Path, thresholds: Path, tmp_path: Pat
         with pytest.raises(ConfigError, match=message) as error:
             lookup_threshold(broken, "ensemble", 2, other)
         assert "\n" not in str(error.value)
+
+
+SHIPPED = sorted(CONFIGS.glob("*/thresholds*.yaml"))
+"""The frozen thresholds the repository ships (configs/<robot>/thresholds_<tier>.yaml)."""
+NOT_REGENERATED = {
+    "ant/thresholds_quick.yaml": "mopo collect --config configs/ant/collect.yaml && "
+    "mopo calibrate --config configs/ant/calibrate_quick.yaml",
+    "ant27/thresholds_quick.yaml": "mopo collect --config configs/ant27/collect.yaml && "
+    "mopo calibrate --config configs/ant27/calibrate_quick.yaml",
+}
+"""Shipped files written before calibrate recorded the kind's statistics, hand-edited since (a train_config that no
+longer exists, null statistics): the commands that regenerate each (issue 20, item 4). Once regenerated, the test
+passes, strict xfail fails, and the entry goes."""
+
+
+def shipped(path: Path) -> object:
+    name = str(path.relative_to(CONFIGS))
+    if name not in NOT_REGENERATED:
+        return path
+    return pytest.param(path, marks=pytest.mark.xfail(strict=True, reason=f"regenerate: {NOT_REGENERATED[name]}"))
+
+
+WRITTEN_KEYS = {"thresholds", "source", "per_run", "runs", "warmup", "calibrate_config", "versions"}
+"""What ``mopo calibrate`` writes into every entry (worldmodel/calibrate.py); with ``alpha`` also ``conformal``."""
+
+
+def stand_in(source: dict, path: Path) -> Path:
+    """A small dataset of the task and state layout a thresholds entry records, made by its recorded collection
+    config (as a new user's collection would be): what a run of that task trains on, of another size and sample."""
+    layout = {name: (start, stop) for name, (start, stop) in source["state_layout"].items()}
+    config = source["kind"]["collection"]
+    meta = DatasetMeta(source["task"], source["state_dim"], 1, layout, provenance={"config": config})
+    rng = np.random.default_rng(0)
+    with DatasetWriter(path, meta) as writer:
+        for _ in range(4):
+            writer.append_segment(rng.normal(size=(16, source["state_dim"])), rng.uniform(-1, 1, (16, 1)))
+    return path
+
+
+@pytest.mark.parametrize("path", [shipped(path) for path in SHIPPED], ids=lambda p: str(p.relative_to(CONFIGS)))
+def test_shipped_thresholds_load_through_the_run_that_reads_them(path: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(CONFIGS.parent)  # the configs name each other relative to the repository root
+    relative = str(path.relative_to(CONFIGS.parent))
+    table = read_thresholds(path)
+    for estimator, entry in table.items():
+        assert set(entry) - {"conformal"} == WRITTEN_KEYS, f"{relative}: {estimator} holds {sorted(entry)}; regenerate"
+        calibrate_config = from_dict(CalibrateConfig, entry["calibrate_config"], relative)
+        assert calibrate_config.output == relative
+        stack = calibrate_config.train_config
+        files = [stack] if isinstance(stack, str) else list(stack)
+        assert files and all(Path(file).is_file() for file in files), f"{relative}: train_config {files}"
+        source = entry["source"]
+        assert not check_kind(source["kind"], source["state_dim"])
+        assert source["kind"]["state_mean"] is not None and source["kind"]["state_std"] is not None, relative
+        # The adaptive run of the same stack reads this file, for this estimator, and its data is the calibrated one.
+        adaptive = [file.replace("configs/wm/fixed32.yaml", "configs/wm/adaptive.yaml") for file in files]
+        run = load_config(TrainConfig, adaptive, calibrate_config.train_overrides)
+        assert run.truncation.threshold_file == relative and estimator_key(run.model) == estimator
+        assert run.data.path == source["dataset"]
+        other = stand_in(source, tmp_path / f"{estimator}_data")
+        run = load_config(TrainConfig, adaptive, [*calibrate_config.train_overrides, f"data.path={other}"])
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            schedule, resolved = resolve_schedule(run)
+        assert schedule.threshold == entry["thresholds"][f"anchor@{run.truncation.anchor}"]
+        assert resolved.rule == "anchor" and resolved.file == relative
+        (message,) = source_warnings(record)  # another size and sample of the same task: one warning, with numbers
+        assert "another kind of data" in message and "transitions" in message and "state mean and std" in message
+        assert "collection config" not in message  # the recorded collection config is the one a user runs
