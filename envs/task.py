@@ -1,7 +1,7 @@
 """The ``Task`` abstraction: one robot task, its state layout, reward, termination and simulator access.
 
 A task is the single home of everything that must agree between the simulator and the imagination
-(shared/DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
+(DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
 policy observation built from a state, and how to put a simulator into a state taken from data. Adding a
 new MuJoCo task is one module with a :class:`Task` subclass, declared by name in the entry-point group
 ``mopo_wm.tasks`` of any installed distribution (this project's built-in tasks are declared the same way)::

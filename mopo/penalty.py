@@ -11,13 +11,14 @@ the evaluator (``mopo/sim_evaluator.py``) from every imagined return, both throu
 - both u_ref and r_scale are resolved on the **training** split, in PPO's imagination, in the offline selection and in
   every evaluation (:func:`resolve_penalty` takes the training windows, whatever split the starts come from), so the
   penalized return an evaluation reports is the objective PPO maximized;
-- ``normalized`` (default): ``penalty = lambda * u / u_ref``: dimensionless, lambda = 1 costs one reward unit per
-  step at u = u_ref. ``raw``: ``penalty = lambda * u`` (lambda in reward per unit of u).
+- ``normalized`` (default): ``penalty = lambda * u / u_ref``: u / u_ref is dimensionless and lambda is in reward
+  units, lambda = 1 costs one reward unit per step at u = u_ref. ``raw``: ``penalty = lambda * u`` (lambda in
+  reward per unit of u).
 - ``reward_scaled``: ``penalty = lambda * r_scale * u / u_ref``, r_scale the standard deviation of the per-step
-  reward over the training segments of the data (:func:`reward_scale`), so lambda = 1 costs one typical reward
-  change per step at u = u_ref, whatever the task's reward units. ``normalized`` charges one
-  reward unit, which is the size of Ant's per-step reward (about 1) but 50 to 300 times ANYmal-D's (rewards of a
-  few 1e-3 per step, dt-scaled terms): measured, ANYmal's penalized returns were -245 to -1767 against returns
+  reward over the training segments of the data (:func:`reward_scale`), so lambda is dimensionless and lambda = 1
+  costs one typical reward change per step at u = u_ref, whatever the task's reward units. ``normalized`` charges
+  one reward unit, which is the size of Ant's per-step reward (about 1) but 50 to 300 times ANYmal-D's (rewards of
+  a few 1e-3 per step, dt-scaled terms): measured, ANYmal's penalized returns were -245 to -1767 against returns
   near 0 (RESULTS.md, claim 14).
 
 MOPO's ``max_std`` estimator is normalized consistently: its u_ref is the same definition with the ``max_std``

@@ -1,4 +1,5 @@
-"""The reference uncertainty u_ref of a trained world model: the scale that makes the MOPO penalty dimensionless.
+"""The reference uncertainty u_ref of a trained world model: the scale u is divided by in the MOPO penalty (u / u_ref
+is dimensionless).
 
 The imagination's penalty is ``lambda * u / u_ref`` (``mopo/penalty.py``). u_ref has **one definition** for every
 model type (adaptive, fixed, RWM-U, MC dropout) and both estimators (:data:`DEFINITION`):
