@@ -40,7 +40,7 @@ EVENTS_SEED_OFFSET = 104729
 @dataclass
 class EventsConfig:
     """Training events of the imagined environment (``imagination.events.*``; module docstring). All off by
-    default; ``configs/anymal/imagination_reference.yaml`` sets the reference's values."""
+    default; ``configs/anymal/mopo_imagination_reference.yaml`` sets the reference's values."""
 
     command_resampling_steps: list[int] | None = bounded(None, low=1, none=True)
     """[low, high]: a new command every low..high steps (uniform per env and interval); None keeps the task's own

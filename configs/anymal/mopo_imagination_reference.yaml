@@ -5,7 +5,7 @@
 # runner never resets the envs between iterations). Evaluations run the model without these events.
 # RESULTS.md ("MOPO-PPO on medium ANYmal-D") measures it against its absence:
 # `mopo sweep --config configs/anymal/sweep_medium.yaml --config configs/anymal/mopo_medium_budget.yaml
-# --config configs/anymal/imagination_reference.yaml 'lambdas=[1.0]' sweep_dir=runs/sweep/medium_budget_reference_l1`
+# --config configs/anymal/mopo_imagination_reference.yaml 'lambdas=[1.0]' sweep_dir=runs/sweep/medium_budget_reference_l1`
 imagination:
   episode_length: 256
   events:
