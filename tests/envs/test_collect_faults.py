@@ -102,7 +102,12 @@ def run_collect(out: Path, *overrides: str) -> subprocess.Popen:
     return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_for(condition, timeout: float = 20.0) -> None:
+RUN_TIMEOUT = 300.0
+"""Seconds a tiny collect subprocess may take (importing torch and MuJoCo included): a bound on a hung run, not a
+speed check, so it is generous; under a loaded CI machine the imports alone have taken over 20 s."""
+
+
+def wait_for(condition, timeout: float = RUN_TIMEOUT) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
         assert time.monotonic() < deadline, "timed out"
@@ -117,7 +122,7 @@ def rows(file: Path) -> list[int]:
 def test_sigkilled_overwrite_keeps_the_old_collection_and_the_rerun_has_no_duplicates(tmp_path: Path) -> None:
     out = tmp_path / "out"
     first = run_collect(out, "iterations=2")
-    assert first.wait(timeout=60) == 0, first.stderr.read()
+    assert first.wait(timeout=RUN_TIMEOUT) == 0, first.stderr.read()
     old = (out / "dataset" / "states.f32").read_bytes(), (out / "behaviour.jsonl").read_text()
     killed = run_collect(out, "iterations=200", "overwrite=true", "seed=1")
     staged = out / staging.STAGING / "behaviour.jsonl"
@@ -128,7 +133,7 @@ def test_sigkilled_overwrite_keeps_the_old_collection_and_the_rerun_has_no_dupli
         killed.wait(timeout=10)
     assert ((out / "dataset" / "states.f32").read_bytes(), (out / "behaviour.jsonl").read_text()) == old
     rerun = run_collect(out, "iterations=3", "overwrite=true", "seed=1")
-    assert rerun.wait(timeout=60) == 0, rerun.stderr.read()
+    assert rerun.wait(timeout=RUN_TIMEOUT) == 0, rerun.stderr.read()
     summary = json.loads(rerun.stdout.read())
     assert summary["recovered"] == "incomplete_staging" and summary["stale_lock_pid"] == killed.pid
     assert rows(out / "behaviour.jsonl") == [0, 1, 2] and summary["dataset_summary"]["transitions"] == 3 * 2 * 16
@@ -142,7 +147,7 @@ def test_a_second_collect_into_the_same_folder_is_refused_with_the_pid(tmp_path:
     try:
         wait_for(lambda: (out / staging.STAGING / "behaviour.jsonl").exists())
         second = run_collect(out, "iterations=1", "overwrite=true")
-        assert second.wait(timeout=60) == 2
+        assert second.wait(timeout=RUN_TIMEOUT) == 2
         error = second.stderr.read().strip().splitlines()
         assert len(error) == 1 and f"process {first.pid}" in error[0] and "collect" in error[0], error
         assert (out / staging.STAGING / "dataset").is_dir(), "the refused run deleted nothing"
