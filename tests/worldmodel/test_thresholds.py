@@ -252,8 +252,6 @@ SHIPPED = sorted(CONFIGS.glob("*/thresholds*.yaml"))
 NOT_REGENERATED = {
     "ant/thresholds_quick.yaml": "mopo collect --config configs/ant/collect.yaml && "
     "mopo calibrate --config configs/ant/calibrate_quick.yaml",
-    "ant27/thresholds_quick.yaml": "mopo collect --config configs/ant27/collect.yaml && "
-    "mopo calibrate --config configs/ant27/calibrate_quick.yaml",
 }
 """Shipped files written before calibrate recorded the kind's statistics, hand-edited since (a train_config that no
 longer exists, null statistics): the commands that regenerate each (issue 20, item 4). Once regenerated, the test
