@@ -249,22 +249,6 @@ def test_malformed_source_is_refused(data: Path, thresholds: Path, tmp_path: Pat
 
 SHIPPED = sorted(CONFIGS.glob("*/thresholds*.yaml"))
 """The frozen thresholds the repository ships (configs/<robot>/thresholds_<tier>.yaml)."""
-NOT_REGENERATED = {
-    "ant/thresholds_quick.yaml": "mopo collect --config configs/ant/collect.yaml && "
-    "mopo calibrate --config configs/ant/calibrate_quick.yaml",
-}
-"""Shipped files written before calibrate recorded the kind's statistics, hand-edited since (a train_config that no
-longer exists, null statistics): the commands that regenerate each (issue 20, item 4). Once regenerated, the test
-passes, strict xfail fails, and the entry goes."""
-
-
-def shipped(path: Path) -> object:
-    name = str(path.relative_to(CONFIGS))
-    if name not in NOT_REGENERATED:
-        return path
-    return pytest.param(path, marks=pytest.mark.xfail(strict=True, reason=f"regenerate: {NOT_REGENERATED[name]}"))
-
-
 WRITTEN_KEYS = {"thresholds", "source", "per_run", "runs", "warmup", "calibrate_config", "versions"}
 """What ``mopo calibrate`` writes into every entry (worldmodel/calibrate.py); with ``alpha`` also ``conformal``."""
 
@@ -282,7 +266,7 @@ def stand_in(source: dict, path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("path", [shipped(path) for path in SHIPPED], ids=lambda p: str(p.relative_to(CONFIGS)))
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(CONFIGS)))
 def test_shipped_thresholds_load_through_the_run_that_reads_them(path: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(CONFIGS.parent)  # the configs name each other relative to the repository root
     relative = str(path.relative_to(CONFIGS.parent))
