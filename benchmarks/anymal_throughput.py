@@ -5,9 +5,9 @@ with the same random actions:
 
 - ``python_loop``: for each env, ``mj_step`` x 4 on its own ``MjData`` (what a gymnasium-per-env loop does at
   best, without any gymnasium overhead);
-- ``rollout_1t`` / ``rollout_Nt``: :class:`envs.batched_sim.BatchedSim` (one ``mujoco.rollout`` call per step),
+- ``rollout_1t`` / ``rollout_Nt``: :class:`envs.sim.batched_sim.BatchedSim` (one ``mujoco.rollout`` call per step),
   on 1 and on ``--threads`` threads;
-- ``vec_env``: the full :class:`envs.batched_sim.BatchedVecEnv` step (rollout + state extraction + the torch
+- ``vec_env``: the full :class:`envs.sim.batched_sim.BatchedVecEnv` step (rollout + state extraction + the torch
   reward + context + resets), as the collector uses it.
 
 Usage::
@@ -28,7 +28,8 @@ import numpy as np
 import torch
 
 from envs import make_task
-from envs.batched_sim import BatchedSim
+from envs.sim.batched_sim import BatchedSim
+from envs.sim.make import make_vec_env
 
 
 def python_loop(task, qpos: np.ndarray, qvel: np.ndarray, ctrls: np.ndarray) -> float:
@@ -59,7 +60,7 @@ def batched(task, qpos: np.ndarray, qvel: np.ndarray, ctrls: np.ndarray, threads
 
 def vec_env(task, num_envs: int, actions: np.ndarray, threads: int) -> float:
     """Env-steps/s of the full BatchedVecEnv step."""
-    env = task.make_vec_env(num_envs, seed=0, num_threads=threads)
+    env = make_vec_env(task, num_envs, seed=0, num_threads=threads)
     tensors = torch.as_tensor(actions, dtype=torch.float32)
     start = time.perf_counter()
     for action in tensors:

@@ -18,13 +18,14 @@ import numpy as np
 import torch
 
 from envs import make_task
-from envs.collect import CollectConfig, collect
+from envs.collect.collection import CollectConfig, collect
+from envs.sim.make import make_env
 
 
 def raw_steps_per_second(task_name: str, steps: int, seed: int) -> float:
     """Random-action stepping of one gymnasium env (resets included)."""
     task = make_task(task_name)
-    env = task.make_env(seed=seed)
+    env = make_env(task, seed=seed)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1.0, 1.0, size=(steps, task.action_dim))

@@ -7,9 +7,9 @@ PY=${PYTHON:-python}
 common="--config configs/anymal/wm.yaml --config configs/wm/fixed32.yaml --config configs/anymal/wm_quick.yaml data.path=runs/collect/anymal_quick/dataset truncation.iterations=12 truncation.warmup_single_iterations=4 truncation.warmup_full_iterations=2 log.tensorboard=false torch_threads=1"
 rm -rf runs/bench/ddp1 runs/bench/ddp2
 mkdir -p runs/bench
-s=$(date +%s.%N); $PY -m mopo.cli train-wm $common run_dir=runs/bench/ddp1 > runs/bench/ddp1.log 2>&1; e=$(date +%s.%N)
+s=$(date +%s.%N); $PY -m mopo.cli.main train-wm $common run_dir=runs/bench/ddp1 > runs/bench/ddp1.log 2>&1; e=$(date +%s.%N)
 echo "1 process: $(echo "$e - $s" | bc) s"
-s=$(date +%s.%N); $PY -m torch.distributed.run --nproc_per_node 2 -m mopo.cli train-wm $common run_dir=runs/bench/ddp2 > runs/bench/ddp2.log 2>&1; e=$(date +%s.%N)
+s=$(date +%s.%N); $PY -m torch.distributed.run --nproc_per_node 2 -m mopo.cli.main train-wm $common run_dir=runs/bench/ddp2 > runs/bench/ddp2.log 2>&1; e=$(date +%s.%N)
 echo "2 processes: $(echo "$e - $s" | bc) s"
 $PY - <<'PY'
 import json

@@ -9,7 +9,7 @@ shipped ANYmal-D configs do); every row names its feedback. Reported, all from t
 - ``env steps/s``: N x steps / time of ``ImaginationEnv.step`` (prediction, reward, uncertainty, termination,
   resets with history encoding, logs), best of ``--repeats`` blocks of ``--steps`` steps;
 - ``model steps/s``: the same for ``WorldModel.step`` alone (from the env's rollout state: its streams); its
-  achieved FLOP/s is ``ModelFlops.step() x N`` per step (analytic matmul FLOPs, :mod:`worldmodel.flops`, all
+  achieved FLOP/s is ``ModelFlops.step() x N`` per step (analytic matmul FLOPs, :mod:`worldmodel.model.flops`, all
   streams) as a fraction of this device's fp32 matmul peak (best of several large ``torch.mm``, TF32 off);
 - ``resets/step``: envs reset per step. Untouched random weights drift out of the data's range within a few
   steps, so about a sixth of the envs reset (and encode a 31-step history) every step; the ``calm`` rows scale the
@@ -38,15 +38,15 @@ import torch
 from timing import best_time, matmul_peak, strict_fp32
 
 from envs import make_task
-from envs.collect import CollectConfig, collect
-from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
-from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.data import WindowData, split_segments
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.flops import ModelFlops
-from worldmodel.model import Feedback, ModelConfig, WorldModel
-from worldmodel.normalizer import Normalizer
+from envs.collect.collection import CollectConfig, collect
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.env import ImaginationEnv
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import WindowData, split_segments
+from worldmodel.model.flops import ModelFlops
+from worldmodel.model.network import Feedback, ModelConfig, WorldModel
+from worldmodel.run.checkpoint import LoadedWorldModel
 
 
 def mujoco_steps_per_second(steps: int) -> float:

@@ -1,7 +1,7 @@
 """Peer world-model steps: one imagined step of N envs, our world model next to three published designs, one run.
 
 Every row times one imagined step of N envs on the same device in the same run (best of ``--repeats`` blocks of
-``--steps`` steps), counts its matmul FLOPs per env-step analytically (:mod:`worldmodel.flops`' convention: 2 per
+``--steps`` steps), counts its matmul FLOPs per env-step analytically (:mod:`worldmodel.model.flops`' convention: 2 per
 multiply-accumulate, matmuls only; bias adds, activations, sampling and gathers are not counted) and gives the
 FLOP/s it achieves as a fraction of the run's fp32 matmul peak. The peers are written here in plain torch from
 their published code: their shapes and their batching (what decides their speed), random weights (which do not):
@@ -52,9 +52,9 @@ from timing import best_time, matmul_peak, strict_fp32
 from torch import Tensor, nn
 
 from envs import make_task
-from envs.task import Task
-from worldmodel.flops import ModelFlops, gru_step_flops
-from worldmodel.model import ModelConfig, WorldModel
+from envs.tasks.task import Task
+from worldmodel.model.flops import ModelFlops, gru_step_flops
+from worldmodel.model.network import ModelConfig, WorldModel
 
 PROPAGATIONS = ("random_model", "expectation")
 """mbrl-lib's ``propagation_method`` values timed here (``fixed_model`` costs what ``random_model`` does)."""

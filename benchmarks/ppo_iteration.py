@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mopo.mopo_config import MopoConfig
-from mopo.train import train_policy
-from worldmodel.config import load_config
-from worldmodel.metrics import read_jsonl
+from mopo.policy.mopo_config import MopoConfig
+from mopo.policy.train import train_policy
+from worldmodel.base.config import load_config
+from worldmodel.base.metrics import read_jsonl
 
 
 def main() -> None:

@@ -1,8 +1,8 @@
 """The simulator side of the policy evaluation: per-env vs batched steppers, env-steps/s measured in one run.
 
-For each task with a batched side (``ant27``, ``halfcheetah``: :class:`~envs.batched_gym.BatchedGymStepper`;
-``anymal``: :class:`~envs.batched_sim.BatchedStepper`) N simulators step random actions through the per-env loop
-(:class:`~envs.stepping.GymStepper`, or ANYmal's one-env simulators) and through the batched stepper, the two
+For each task with a batched side (``ant27``, ``halfcheetah``: :class:`~envs.sim.batched_gym.BatchedGymStepper`;
+``anymal``: :class:`~envs.sim.batched_sim.BatchedStepper`) N simulators step random actions through the per-env loop
+(:class:`~envs.sim.stepping.GymStepper`, or ANYmal's one-env simulators) and through the batched stepper, the two
 alternated ``--rounds`` times (median reported). Then ``SimEvaluator.rollout`` of a random MLP policy on the
 simulator backend from ``--starts`` start states over ``--horizon`` steps, per env and batched, and whether the two
 rollouts are identical (gymnasium tasks: ANYmal's histories need real contacts and commands).
@@ -21,11 +21,11 @@ import numpy as np
 import torch
 
 from envs import make_task
-from envs.task import Task
-from mopo.dynamics import SimulatorBackend
-from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
-from worldmodel.data import Batch
-from worldmodel.normalizer import Normalizer
+from envs.tasks.task import Task
+from mopo.evaluation.backends import SimulatorBackend
+from mopo.evaluation.sim_evaluator import SimEvalConfig, SimEvaluator
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import Batch
 
 
 def steps_per_second(backend: SimulatorBackend, task: Task, steps: int) -> float:

@@ -3,7 +3,7 @@
 One training step = ``encode`` of a 32-step history (forecast step 1), ``horizon - 1`` autoregressive steps
 fed back per the variant's feedback, the Gaussian NLL of every step, backward and an Adam step, on B windows for
 every B of ``--batches`` and every horizon of ``--horizons`` (a cost curve from one run). FLOPs are the analytic
-matmul counts of :mod:`worldmodel.flops` (training = 3 x forward); the peak is the best of 10 large ``torch.mm``
+matmul counts of :mod:`worldmodel.model.flops` (training = 3 x forward); the peak is the best of 10 large ``torch.mm``
 timed in the same run, TF32 off (so on a GPU the cuDNN GRU is fp32 like the peak). Times are best-of-N steps
 (robust to other load).
 
@@ -21,10 +21,10 @@ import time
 import torch
 from timing import matmul_peak, strict_fp32, sync
 
-from worldmodel.config import replace
-from worldmodel.flops import training_flops
-from worldmodel.losses import auxiliary_losses, gaussian_nll
-from worldmodel.model import ModelConfig, WorldModel
+from worldmodel.base.config import replace
+from worldmodel.model.flops import training_flops
+from worldmodel.model.losses import auxiliary_losses, gaussian_nll
+from worldmodel.model.network import ModelConfig, WorldModel
 
 VARIANTS = {
     "ensemble": ModelConfig(),

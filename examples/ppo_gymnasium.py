@@ -4,7 +4,7 @@
     python examples/ppo_gymnasium.py --env imagination --world-model runs/wm/ant --num-envs 64
 
 Only :func:`make_env` knows what the environment is: a gymnasium id (``gymnasium.make_vec``) or the imagination
-of a trained world model (:class:`mopo.gym_adapter.ImaginationVectorEnv`). The training loop reads
+of a trained world model (:class:`mopo.imagination.gym_adapter.ImaginationVectorEnv`). The training loop reads
 ``envs.metadata["autoreset_mode"]`` (https://farama.org/Vector-Autoreset-Mode) and handles each mode:
 
 - ``NEXT_STEP``: the step after an episode end only resets its env (its action is ignored, its reward is 0);
@@ -112,10 +112,10 @@ def make_env(args: Args) -> VectorEnv:
     """The vector env to train on: the only place that knows what it is."""
     mode = AutoresetMode(args.autoreset_mode)
     if args.env == "imagination":
-        from mopo.gym_adapter import ImaginationVectorEnv
-        from mopo.imagination_config import ImaginationConfig
-        from mopo.imagination_factory import make_imagination_env
-        from worldmodel.checkpoint import load_world_model
+        from mopo.imagination.config import ImaginationConfig
+        from mopo.imagination.factory import make_imagination_env
+        from mopo.imagination.gym_adapter import ImaginationVectorEnv
+        from worldmodel.run.checkpoint import load_world_model
 
         if not args.world_model:
             raise SystemExit("--env imagination needs --world-model <run_dir> (a folder written by mopo train-wm)")

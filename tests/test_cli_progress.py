@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mopo.progress import Progress
+from mopo.cli.progress import Progress
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +24,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _train_wm(dataset: Path, run_dir: Path, seconds: str) -> list[str]:
     """stderr lines of ``mopo train-wm`` (8 iterations: 3 single-step, 2 full-horizon warm-up, 3 main)."""
-    command = [sys.executable, "-m", "mopo.cli", "train-wm", f"data.path={dataset}", f"run_dir={run_dir}", *TINY]
+    command = [sys.executable, "-m", "mopo.cli.main", "train-wm", f"data.path={dataset}", f"run_dir={run_dir}", *TINY]
     env = {**os.environ, "MOPO_PROGRESS_SECONDS": seconds, "OMP_NUM_THREADS": "1"}
     done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from mopo.cli import build_parser
-from mopo.compare import CompareConfig
-from mopo.pipeline import PipelineConfig
-from mopo.variants import as_variant
-from worldmodel.calibrate import CalibrateConfig
-from worldmodel.config import load_config, to_dict, upgrade
-from worldmodel.errors import ConfigError
-from worldmodel.train_config import TrainConfig, resolve_schedule
+from mopo.cli.main import build_parser
+from mopo.experiments.compare import CompareConfig
+from mopo.experiments.pipeline import PipelineConfig
+from mopo.experiments.variants import as_variant
+from worldmodel.base.config import load_config, to_dict, upgrade
+from worldmodel.base.errors import ConfigError
+from worldmodel.run.train_config import TrainConfig, resolve_schedule
+from worldmodel.training.calibrate import CalibrateConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
@@ -23,10 +23,10 @@ CONFIGS = ROOT / "configs"
 
 def load_any(path: Path) -> object:
     """Loads a config file with the loader of its command (chosen by the file name)."""
-    from envs.collect import CollectConfig
-    from mopo.film import FilmConfig
-    from mopo.mopo_config import MopoConfig
-    from mopo.sweep import load_sweep_config
+    from envs.collect.collection import CollectConfig
+    from mopo.experiments.sweep import load_sweep_config
+    from mopo.policy.mopo_config import MopoConfig
+    from mopo.reports.film import FilmConfig
 
     loaders = {
         "collect": lambda p: load_config(CollectConfig, p),
@@ -199,7 +199,7 @@ def test_later_config_files_override_earlier_ones_on_the_command_line() -> None:
 def test_old_config_keys_are_refused_with_the_new_name() -> None:
     with pytest.raises(ConfigError, match="'schedule' is now 'truncation'"):
         load_config(TrainConfig, None, ["schedule.mode=fixed"])
-    from mopo.mopo_config import MopoConfig
+    from mopo.policy.mopo_config import MopoConfig
 
     with pytest.raises(ConfigError, match="'schedule' is now 'learning_rate_schedule'"):
         load_config(MopoConfig, None, ["ppo.schedule=fixed"])
@@ -212,7 +212,7 @@ def test_a_removed_config_file_is_named() -> None:
 
 
 def test_configs_saved_before_the_renames_upgrade_to_the_same_config() -> None:
-    from mopo.mopo_config import MopoConfig
+    from mopo.policy.mopo_config import MopoConfig
 
     trained = to_dict(load_config(TrainConfig, ["configs/ant/wm.yaml", "configs/wm/fixed8.yaml"]))
     saved = {("schedule" if key == "truncation" else key): value for key, value in trained.items()}
@@ -223,8 +223,8 @@ def test_configs_saved_before_the_renames_upgrade_to_the_same_config() -> None:
 
 
 def test_rsl_rl_gets_its_own_name_for_the_learning_rate_schedule() -> None:
-    from envs.ppo import runner_config
-    from mopo.mopo_config import MopoConfig
+    from envs.collect.ppo import runner_config
+    from mopo.policy.mopo_config import MopoConfig
 
     algorithm = runner_config(load_config(MopoConfig, None, ["ppo.learning_rate_schedule=fixed"]))["algorithm"]
     assert algorithm["schedule"] == "fixed" and "learning_rate_schedule" not in algorithm

@@ -1,7 +1,7 @@
 # MOPO-PPO in an ANYmal-D world model at paper scale (GPU): 4096 imagined envs, 160-step imagined episodes,
 # reward r - lambda * u / u_ref with the ensemble's epistemic disagreement u (lambda and u_ref: configs/README.md).
 # Velocity commands are not in the dataset: the imagination draws them per env and resamples them every 10 s
-# (the task context, envs/anymal.py); contacts for the reward come from the model's contact head.
+# (the task context, envs/tasks/anymal.py); contacts for the reward come from the model's contact head.
 # Termination `either`: the learned termination head (base contact, which no state-only rule sees) OR the
 # task's state rule (tilt beyond 1.2 rad).
 # `mopo train-policy --config configs/anymal/mopo.yaml world_model=runs/wm/anymal_adaptive lambda=1.0`

@@ -4,7 +4,7 @@
 # source: the task, state layout (name: [start, stop]) and dataset they were calibrated on; train-wm
 # refuses them for another task or layout. dataset_id: sha256 of the dataset's meta, lengths and end rows.
 # kind: its collection config (less where and how it ran), transitions and per-dim state mean and std;
-# train-wm warns when its dataset is another kind of data (worldmodel/dataset_kind.py).
+# train-wm warns when its dataset is another kind of data (worldmodel/data/kind.py).
 ensemble:
   thresholds:
     anchor@2: 0.021173029749964673

@@ -1,5 +1,5 @@
 """Isaac Lab's flat ANYmal-D velocity-tracking reward written again in NumPy from MuJoCo's own data, to hold
-``envs/anymal.py`` against (``tests/envs/test_task_conformance.py``).
+``envs/tasks/anymal.py`` against (``tests/envs/test_task_conformance.py``).
 
 Nothing here reads the task's reward, weights, state layout or state conversions. The terms and weights are Isaac
 Lab's ``RewardsCfg`` (``isaaclab_tasks/manager_based/locomotion/velocity/velocity_env_cfg.py``) with the overrides

@@ -12,12 +12,13 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.anymal import REWARD_WEIGHTS, AnymalContext, AnymalTask
-from envs.anymal_physics import CONTACT_NAMES, DEFAULT_JOINT_POS, JOINT_NAMES
-from envs.batched_sim import BatchedSim
-from envs.collect import CollectConfig, collect
-from worldmodel.config import load_config
-from worldmodel.dataset import TrajectoryDataset
+from envs.collect.collection import CollectConfig, collect
+from envs.sim.batched_sim import BatchedSim
+from envs.sim.make import make_env, make_vec_env
+from envs.tasks.anymal import REWARD_WEIGHTS, AnymalContext, AnymalTask
+from envs.tasks.anymal_physics import CONTACT_NAMES, DEFAULT_JOINT_POS, JOINT_NAMES
+from worldmodel.base.config import load_config
+from worldmodel.data.dataset import TrajectoryDataset
 
 ROOT = Path(__file__).resolve().parents[2]
 URDF = Path(__file__).parent / "robots" / "anymal_d" / "anymal.urdf"  # ANYbotics' URDF, vendored with its BSD licence
@@ -134,7 +135,7 @@ def level_state(task: AnymalTask) -> np.ndarray:
 
 
 def test_zero_actions_for_five_seconds_keep_the_robot_standing_on_its_feet(task: AnymalTask) -> None:
-    env = task.make_env(seed=0)
+    env = make_env(task, seed=0)
     task.set_state(env, level_state(task)[0])
     for _ in range(250):
         state, _, terminated, _, info = env.step(np.zeros(12))
@@ -326,7 +327,7 @@ def test_policy_observation_layout(task: AnymalTask) -> None:
 
 
 def test_vec_env_steps_resets_and_reports_contacts(task: AnymalTask) -> None:
-    env = task.make_vec_env(3, seed=0)
+    env = make_vec_env(task, 3, seed=0)
     assert env.get_observations()["policy"].shape == (3, 48)
     env.episode_length_buf[:] = torch.tensor([0, 0, task.episode_length - 1])
     _, rewards, dones, extras = env.step(torch.zeros(3, 12))

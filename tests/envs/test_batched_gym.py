@@ -8,9 +8,9 @@ import pytest
 pytest.importorskip("mujoco.batch", reason="mujoco.batch is new in MuJoCo 4.1")
 
 from envs import make_task
-from envs.batched_gym import BatchedGymStepper, BatchedGymTask
-from envs.stepping import GymStepper, SimStep, TaskStepper
-from envs.task import Task
+from envs.sim.batched_gym import BatchedGymStepper, BatchedGymTask
+from envs.sim.stepping import GymStepper, SimStep, TaskStepper
+from envs.tasks.task import Task
 
 NUM_ENVS, STEPS, TIME_LIMIT = 4, 50, 30
 FIELDS = ("next_states", "rewards", "terminated", "time_limit")
@@ -66,6 +66,6 @@ def test_batched_gym_stepper_equals_gymnasium_per_env_exactly(name: str) -> None
 
 def test_ant_with_contact_forces_has_no_batched_gym_side() -> None:
     task = make_task("ant")
-    assert not isinstance(task, BatchedGymTask)  # cfrc_ext needs mj_rnePostConstraint per env (envs/batched_gym.py)
+    assert not isinstance(task, BatchedGymTask)  # cfrc_ext needs mj_rnePostConstraint per env (envs/sim/batched_gym.py)
     with pytest.raises(ValueError, match=r"'ant' is not an envs\.batched_gym\.BatchedGymTask"):
         BatchedGymStepper(task, NUM_ENVS)

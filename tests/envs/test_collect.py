@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect import CollectConfig, CollectProgress, collect
-from worldmodel.config import load_config
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import EndReason
-from worldmodel.errors import ConfigError
+from envs.collect.collection import CollectConfig, CollectProgress, collect
+from envs.sim.make import make_env
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import EndReason
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "ant"
 
@@ -61,7 +62,7 @@ def test_stored_transitions_agree_with_the_simulator(collection) -> None:
     _, out, _ = collection
     dataset = TrajectoryDataset.open(out / "dataset")
     task = make_task("ant")
-    env = task.make_env(seed=0)
+    env = make_env(task, seed=0)
     worst_one_step, worst_open_loop, reward_errors = 0.0, 0.0, []
     for i in range(dataset.num_segments):
         segment = dataset.segment(i)

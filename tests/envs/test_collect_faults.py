@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from worldmodel import staging
-from worldmodel.lock import FolderLock, FolderLockedError
+from worldmodel.base import staging
+from worldmodel.base.lock import FolderLock, FolderLockedError
 
 OUTPUTS = ("dataset", "behaviour.jsonl", "ppo_final.pt", "ppo")
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,7 +76,7 @@ def test_half_swapped_rolls_forward(tmp_path: Path, moved: list[str]) -> None:
 
 
 _HOLD = (
-    "import sys, time; from worldmodel.lock import FolderLock\nwith FolderLock(sys.argv[1], 'test'):\n"
+    "import sys, time; from worldmodel.base.lock import FolderLock\nwith FolderLock(sys.argv[1], 'test'):\n"
     "    print('held', flush=True); time.sleep(60)"
 )
 
@@ -97,7 +97,7 @@ def test_lock_refuses_a_second_holder_naming_its_pid_and_takes_over_a_dead_one(t
 
 
 def run_collect(out: Path, *overrides: str) -> subprocess.Popen:
-    command = [sys.executable, "-m", "mopo.cli", "collect", *TINY, f"out_dir={out}", *overrides]
+    command = [sys.executable, "-m", "mopo.cli.main", "collect", *TINY, f"out_dir={out}", *overrides]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -9,13 +9,13 @@ import gymnasium
 import numpy as np
 import pytest
 
-from envs.collect import CollectConfig, collect
-from envs.dataset_io import ExportConfig, ImportConfig, export_dataset, import_dataset
+from envs.collect.collection import CollectConfig, collect
+from envs.collect.dataset_io import ExportConfig, ImportConfig, export_dataset, import_dataset
 from tests.worldmodel.test_trainer import TINY
-from worldmodel.config import load_config
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetError
-from worldmodel.errors import ConfigError
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetError
 
 COLUMNS = ("segment_lengths", "states", "actions", "rewards", "terminated", "contacts", "segment_end_reasons")
 
@@ -148,8 +148,8 @@ def minari_ant_dataset(root: Path, dataset_id: str, steps: int, **env_options: o
 
 
 def test_minari_ant_v5_imports_as_ant27_and_trains_a_world_model(tmp_path: Path) -> None:
-    from worldmodel.train_config import TrainConfig
-    from worldmodel.trainer import Trainer
+    from worldmodel.run.train_config import TrainConfig
+    from worldmodel.training.trainer import Trainer
 
     root = tmp_path / "minari"
     ends = minari_ant_dataset(root, "test/ant-random-v0", 300, include_cfrc_ext_in_observation=False)
@@ -191,7 +191,7 @@ def test_config_errors_are_named() -> None:
 
 
 def test_cli_export_and_import_round_trip(collected: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from mopo.cli import main
+    from mopo.cli.main import main
 
     file, back = tmp_path / "cli.npz", tmp_path / "cli_back"
     assert main(["export-dataset", f"dataset={collected}", f"path={file}"]) == 0

@@ -2,10 +2,10 @@ from __future__ import annotations
 
 import pytest
 
-import envs.task
+import envs.tasks.task
 from envs import StateLayout, Task, describe_tasks, make_task, register_task, task_names
-from envs.ant import Ant27Task, AntTask
-from envs.halfcheetah import HalfCheetahTask
+from envs.tasks.ant import Ant27Task, AntTask
+from envs.tasks.halfcheetah import HalfCheetahTask
 
 
 def test_layout_attribute_access_and_ranges() -> None:
@@ -48,7 +48,7 @@ def test_register_task_accepts_the_class_its_own_entry_point_names() -> None:
 
 
 def test_a_run_time_task_is_registered_listed_and_described(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(envs.task, "_REGISTERED", {})  # a fresh run-time registry, dropped after the test
+    monkeypatch.setattr(envs.tasks.task, "_REGISTERED", {})  # a fresh run-time registry, dropped after the test
 
     @register_task("cheetah_copy")
     class CheetahCopy(HalfCheetahTask):
@@ -66,10 +66,10 @@ def test_a_run_time_task_is_registered_listed_and_described(monkeypatch: pytest.
 def test_builtin_tasks_are_entry_points_with_their_dims() -> None:
     rows = {row["name"]: row for row in describe_tasks()}
     expected = {
-        "ant": ("envs.ant:AntTask", 105, 8),
-        "ant27": ("envs.ant:Ant27Task", 27, 8),
-        "anymal": ("envs.anymal:AnymalTask", 45, 12),
-        "halfcheetah": ("envs.halfcheetah:HalfCheetahTask", 18, 6),
+        "ant": ("envs.tasks.ant:AntTask", 105, 8),
+        "ant27": ("envs.tasks.ant:Ant27Task", 27, 8),
+        "anymal": ("envs.tasks.anymal:AnymalTask", 45, 12),
+        "halfcheetah": ("envs.tasks.halfcheetah:HalfCheetahTask", 18, 6),
     }
     for name, (class_path, state_dim, action_dim) in expected.items():
         assert rows[name] == {

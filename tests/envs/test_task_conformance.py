@@ -1,4 +1,4 @@
-"""Every built-in task against its own simulator, on real random-action steps: the contract of ``envs.task.Task``.
+"""Every built-in task against its own simulator, on real random-action steps: the contract of ``envs.tasks.task.Task``.
 
 One parametrized file checks what all tasks promise (DESIGN.md: one reward and termination for the simulator and
 the imagination): shapes and layout, ``set_state`` round trips, reward terms that sum to the total and match the
@@ -22,8 +22,9 @@ import numpy as np
 import pytest
 import torch
 
-from envs.batched_sim import BatchedSim
-from envs.task import ENTRY_POINT_GROUP, Task, make_task, task_names
+from envs.sim.batched_sim import BatchedSim
+from envs.sim.make import make_env
+from envs.tasks.task import ENTRY_POINT_GROUP, Task, make_task, task_names
 from tests.envs.anymal_reference import ReferenceReward
 
 BUILTIN_TASKS = ("ant", "ant27", "anymal", "halfcheetah")
@@ -46,7 +47,7 @@ def step_keywords(task: Task, env: gymnasium.Env, info: dict, context: Any) -> t
     """The keywords of ``task.reward`` and ``task.terminated`` that the simulator used for the step just taken.
 
     ``context`` is the task context before the step. Gymnasium tasks need none; ANYmal's batched simulator feeds
-    the context, the next state's contacts and its base contact (envs/batched_sim.py, ``advance``).
+    the context, the next state's contacts and its base contact (envs/sim/batched_sim.py, ``advance``).
     """
     if task.name != "anymal":
         return {}, {}
@@ -110,7 +111,7 @@ def rollout(name: str) -> Rollout:
     if name in _ROLLOUTS:
         return _ROLLOUTS[name]
     task = make_task(name)
-    env = task.make_env(seed=0)
+    env = make_env(task, seed=0)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high
@@ -200,7 +201,7 @@ def test_shapes_and_layout(name: str) -> None:
     assert task.policy_observation(torch.zeros(3, task.state_dim), context=context).shape == (3, task.observation_dim)
     if task.contact_dim:
         assert data.reward_keywords[0]["contacts"].shape == (1, task.contact_dim)
-    env = task.make_env()
+    env = make_env(task)
     if hasattr(env.unwrapped, "dt"):  # gymnasium's MuJoCo envs: frame_skip * timestep
         assert env.unwrapped.dt == pytest.approx(task.dt)
     if env.spec is not None:  # made by gymnasium.make, with its time limit
@@ -232,7 +233,7 @@ def settable(task: Task) -> np.ndarray:
 def test_set_state_reads_back(name: str) -> None:
     data = rollout(name)
     task, mask = data.task, settable(data.task)
-    env = task.make_env(seed=1)
+    env = make_env(task, seed=1)
     for t in range(0, STEPS, 11):
         state = data.next_states[t]
         task.set_state(env, state)
@@ -246,7 +247,7 @@ def test_set_state_reads_back(name: str) -> None:
 def test_set_state_then_step_reproduces_the_simulator(name: str) -> None:
     data = rollout(name)
     task = data.task
-    env = task.make_env(seed=1)
+    env = make_env(task, seed=1)
     errors = []
     for t in range(0, STEPS, 11):
         task.set_state(env, data.states[t].astype(np.float32))

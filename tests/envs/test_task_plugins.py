@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from envs.task import ENTRY_POINT_GROUP, TaskPluginError, describe_tasks, make_task, task_names
-from worldmodel.dataset import TrajectoryDataset
+from envs.sim.make import make_vec_env
+from envs.tasks.task import ENTRY_POINT_GROUP, TaskPluginError, describe_tasks, make_task, task_names
+from worldmodel.data.dataset import TrajectoryDataset
 
 PENDULUM = '''
 from __future__ import annotations
@@ -26,7 +27,7 @@ import gymnasium
 import numpy as np
 import torch
 
-from envs.task import StateLayout, Task
+from envs.tasks.task import StateLayout, Task
 
 
 class PendulumTask(Task):
@@ -103,7 +104,7 @@ def test_a_plugin_task_is_listed_described_and_made(pendulum_plugin: Path) -> No
         "source": "entry point",
     }
     task = make_task("pendulum_plugin")
-    env = task.make_vec_env(2, seed=0)
+    env = make_vec_env(task, 2, seed=0)
     _, rewards, _, extras = env.step(torch.zeros(2, 1))
     assert extras["transition"].next_states.shape == (2, 4) and rewards.tolist() == [1.0, 1.0]
 
@@ -127,7 +128,7 @@ def test_a_broken_plugin_fails_in_one_line_naming_its_entry_point(
     message = str(caught.value)
     assert "\n" not in message
     assert "'broken_plugin' = 'mopo_wm_test_broken:X'" in message and "ImportError: needs the pendulum SDK" in message
-    assert isinstance(caught.value, ValueError)  # the CLI reports ValueErrors as one line (mopo/cli.py, main)
+    assert isinstance(caught.value, ValueError)  # the CLI reports ValueErrors as one line (mopo/cli/main.py, main)
 
 
 def test_a_plugin_entry_point_must_name_a_task_of_that_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -151,7 +152,7 @@ def test_the_cli_collects_a_plugin_task_with_no_edit_of_ours(pendulum_plugin: Pa
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
     environment["PYTHONPATH"] = os.pathsep.join([str(pendulum_plugin), *filter(None, [os.environ.get("PYTHONPATH")])])
     result = subprocess.run(
-        [sys.executable, "-m", "mopo.cli", "collect", "--config", str(config)],
+        [sys.executable, "-m", "mopo.cli.main", "collect", "--config", str(config)],
         capture_output=True,
         text=True,
         env=environment,

@@ -8,8 +8,8 @@ import torch
 from rsl_rl.env import VecEnv
 
 from envs import make_task
-from envs.stepping import EpisodeCounter
-from envs.vec_env import GymVecEnv
+from envs.sim.stepping import EpisodeCounter
+from envs.sim.vec_env import GymVecEnv
 
 
 def test_step_follows_the_vec_env_contract() -> None:

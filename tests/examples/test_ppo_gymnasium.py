@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from worldmodel.config import load_config
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "ppo_gymnasium.py"
 IMAGINATION_OPTIONS = (

@@ -10,16 +10,16 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect import CollectConfig, collect
-from envs.task import Task
-from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
-from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.config import to_dict
-from worldmodel.data import DataConfig, WindowData, split_segments
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.model import ModelConfig, WorldModel
-from worldmodel.normalizer import Normalizer
+from envs.collect.collection import CollectConfig, collect
+from envs.tasks.task import Task
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.env import ImaginationEnv
+from worldmodel.base.config import to_dict
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import DataConfig, WindowData, split_segments
+from worldmodel.model.network import ModelConfig, WorldModel
+from worldmodel.run.checkpoint import LoadedWorldModel
 
 HISTORY = 32
 

@@ -17,24 +17,25 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.anymal import AnymalContext
-from envs.anymal_physics import CONTACT_NAMES
-from envs.collect import CollectConfig, collect
-from envs.task import Task
-from mopo.dynamics import ImaginationData, WorldModelBackend, load_imagination_data
-from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
-from mopo.imagination_events import EventsConfig
-from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
-from mopo.starts import start_rows
-from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
-from worldmodel.config import to_dict
-from worldmodel.data import DataConfig, WindowData, split_segments
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.errors import ConfigError
-from worldmodel.io import atomic_torch_save
-from worldmodel.model import ModelConfig, WorldModel
-from worldmodel.normalizer import Normalizer
+from envs.collect.collection import CollectConfig, collect
+from envs.tasks.anymal import AnymalContext
+from envs.tasks.anymal_physics import CONTACT_NAMES
+from envs.tasks.task import Task
+from mopo.evaluation.backends import WorldModelBackend
+from mopo.evaluation.sim_evaluator import SimEvalConfig, SimEvaluator
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.data import ImaginationData, load_imagination_data
+from mopo.imagination.env import ImaginationEnv
+from mopo.imagination.events import EventsConfig
+from mopo.imagination.starts import start_rows
+from worldmodel.base.config import to_dict
+from worldmodel.base.errors import ConfigError
+from worldmodel.base.io import atomic_torch_save
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import DataConfig, WindowData, split_segments
+from worldmodel.model.network import ModelConfig, WorldModel
+from worldmodel.run.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
 
 HISTORY = 16
 FEET = [i for i, name in enumerate(CONTACT_NAMES) if name.endswith("_FOOT")]
@@ -217,7 +218,7 @@ def test_both_sides_see_the_same_commands(anymal_world_model, anymal_data, anyma
 
 
 # ----------------------------------------------------------------------------------------------------------
-# training events (mopo/imagination_events.py): command resampling, pushes, observation noise
+# training events (mopo/imagination/events.py): command resampling, pushes, observation noise
 # ----------------------------------------------------------------------------------------------------------
 
 

@@ -14,14 +14,15 @@ import pytest
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from envs.collect import CollectConfig
-from envs.ppo import rsl_rl_console, runner_config
-from mopo.behaviour_policy import load_behaviour_actor, load_behaviour_policy
-from mopo.cli import main
-from mopo.policy_file import export_policy
+from envs.collect.collection import CollectConfig
+from envs.collect.ppo import rsl_rl_console, runner_config
+from envs.sim.make import make_vec_env
+from mopo.cli.main import main
+from mopo.policy.behaviour_policy import load_behaviour_actor, load_behaviour_policy
+from mopo.policy.policy_file import export_policy
 from tests.mopo import test_anymal_imagination as shared
-from worldmodel.config import from_dict
-from worldmodel.errors import ConfigError
+from worldmodel.base.config import from_dict
+from worldmodel.base.errors import ConfigError
 
 anymal_task = shared.anymal_task
 anymal_dataset = shared.anymal_dataset
@@ -41,7 +42,7 @@ def ppo_final(anymal_dataset) -> Path:
 def test_the_actor_is_rsl_rls_own_inference_policy_with_its_normalizer(ppo_final, anymal_task) -> None:
     checkpoint = torch.load(ppo_final, weights_only=True)
     config = from_dict(CollectConfig, checkpoint["infos"]["collect_config"])
-    env = anymal_task.make_vec_env(4, seed=3)
+    env = make_vec_env(anymal_task, 4, seed=3)
     with rsl_rl_console(None):
         runner = OnPolicyRunner(env, runner_config(config), log_dir=None, device="cpu")
     runner.alg.load(checkpoint, None, strict=True)

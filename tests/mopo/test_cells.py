@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.cells import CellJob, CellsConfig, CellsFailedError, run_cells
-from mopo.compare import CompareConfig, run_compare
-from mopo.sweep import load_sweep_config, run_sweep
+from mopo.experiments.cells import CellJob, CellsConfig, CellsFailedError, run_cells
+from mopo.experiments.compare import CompareConfig, run_compare
+from mopo.experiments.sweep import load_sweep_config, run_sweep
 from tests.mopo import test_compare, test_sweep
-from worldmodel.config import load_config
-from worldmodel.errors import ConfigError
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
 
 ray = pytest.importorskip("ray")
 sweep_overrides = test_sweep.sweep_overrides

@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mopo.cli import main
-from mopo.compare import CompareConfig, first_reaching, reach, run_compare
-from mopo.compare_summary import markdown_table, summarize, verdict
+from mopo.cli.main import main
+from mopo.experiments.compare import CompareConfig, first_reaching, reach, run_compare
+from mopo.reports.compare_summary import markdown_table, summarize, verdict
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
-from worldmodel.config import load_config, parse_overrides
-from worldmodel.errors import ConfigError
+from worldmodel.base.config import load_config, parse_overrides
+from worldmodel.base.errors import ConfigError
 
 
 def _row(step: int, val: float | None, steps: float, flops: float, wall: float) -> dict:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from mopo.diagnostics import SIDES, reading
-from mopo.paired_stats import paired_difference
+from mopo.diagnostics.section import SIDES, reading
+from mopo.evaluation.paired_stats import paired_difference
 
 
 def differences(offline: dict[str, list[float]], behaviour: dict[str, list[float]]) -> dict:

@@ -7,12 +7,13 @@ import pytest
 import torch
 
 from envs import batched_gym, make_task
-from envs.batched_gym import BatchedGymStepper
-from envs.stepping import GymStepper
-from envs.task import Task
-from mopo.dynamics import SimulatorBackend
-from worldmodel.data import Batch
-from worldmodel.normalizer import Normalizer
+from envs.sim.batched_gym import BatchedGymStepper
+from envs.sim.make import make_vec_env
+from envs.sim.stepping import GymStepper
+from envs.tasks.task import Task
+from mopo.evaluation.backends import SimulatorBackend
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import Batch
 
 NUM_ENVS, HISTORY, HORIZON = 4, 3, 8
 
@@ -24,7 +25,7 @@ def identity_normalizer(task: Task) -> Normalizer:
 
 def start_histories(task: Task) -> Batch:
     """Histories whose last rows are states of a simulator after 5 random steps; env 0 lies on its side."""
-    env = task.make_vec_env(NUM_ENVS, seed=4)
+    env = make_vec_env(task, NUM_ENVS, seed=4)
     generator = torch.Generator().manual_seed(4)
     for _ in range(5):
         env.step(torch.rand(NUM_ENVS, task.action_dim, generator=generator) * 2 - 1)

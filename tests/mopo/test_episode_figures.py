@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from mopo.episode_figures import episode_curves, plot_episode_curves
-from mopo.episodes import END_CAUSES
+from mopo.imagination.episodes import END_CAUSES
+from mopo.reports.episode_figures import episode_curves, plot_episode_curves
 
 
 def write_run(folder, lengths, guard_counts, horizon_counts) -> None:

@@ -11,23 +11,23 @@ import numpy as np
 import pytest
 import torch
 
-from mopo.backend_comparison import Rollout, compare
-from mopo.behaviour import behaviour_at_starts
-from mopo.dynamics import ImaginationData, load_imagination_data
-from mopo.episodes import END_CAUSES
-from mopo.evaluate import EvaluateConfig, evaluate_policy, load_evaluate_config
-from mopo.imagination_config import ImaginationConfig
-from mopo.penalty import UncertaintyPenalty
-from mopo.policy_file import load_policy
-from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
+from mopo.evaluation.backend_comparison import Rollout, compare
+from mopo.evaluation.behaviour import behaviour_at_starts
+from mopo.evaluation.sim_evaluator import SimEvalConfig, SimEvaluator
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.data import ImaginationData, load_imagination_data
+from mopo.imagination.episodes import END_CAUSES
+from mopo.imagination.penalty import UncertaintyPenalty
+from mopo.policy.evaluate import EvaluateConfig, evaluate_policy, load_evaluate_config
+from mopo.policy.policy_file import load_policy
 from tests.worldmodel.test_dataset import make_meta, make_segment
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import EndReason
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.normalizer import Normalizer
-from worldmodel.reference import ReferenceUncertainty
-from worldmodel.uncertainty import UNITS
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import EndReason
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.writer import DatasetWriter
+from worldmodel.evaluation.reference import ReferenceUncertainty
+from worldmodel.model.uncertainty import UNITS
 
 HISTORY = 16
 HORIZON = 24
@@ -73,7 +73,7 @@ def test_oracle_gap_is_zero(world_model, data, task, policy) -> None:
     assert result.imagined["uncertainty_mean"] == 0.0
     # the penalty is lambda * u, and u = 0 in the simulator
     assert result.gap["penalized_return"] == pytest.approx(result.gap["return"], abs=1e-6)
-    # the task reward tracks gymnasium's own reward (trapezoid forward velocity; envs/ant.py)
+    # the task reward tracks gymnasium's own reward (trapezoid forward velocity; envs/tasks/ant.py)
     native = result.simulated["native_return_mean"]
     assert abs(native - simulated) <= 0.05 * HORIZON
 

@@ -14,8 +14,13 @@ import torch
 from PIL import Image
 
 from envs import make_task
-from envs.anymal_physics import DEFAULT_JOINT_POS, quat_to_matrix, quaternion_from_roll_pitch, roll_pitch_from_gravity
-from mopo.film import LABEL_HEIGHT, offscreen_rendering_available, strip_figure
+from envs.tasks.anymal_physics import (
+    DEFAULT_JOINT_POS,
+    quat_to_matrix,
+    quaternion_from_roll_pitch,
+    roll_pitch_from_gravity,
+)
+from mopo.reports.film import LABEL_HEIGHT, offscreen_rendering_available, strip_figure
 from tests.mopo import test_anymal_imagination as shared
 
 # the session fixtures of the ANYmal imagination tests (a tiny real dataset and a tiny model), shared here
@@ -102,7 +107,7 @@ def test_film_renders_a_strip_of_the_right_size(rendering, anymal_checkpoint, tm
     command = [
         sys.executable,
         "-m",
-        "mopo.cli",
+        "mopo.cli.main",
         "film",
         f"world_model={anymal_checkpoint}",
         f"out={out}",

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.utils.passive_env_checker import check_action_space, check_observation_space
 from gymnasium.vector import AutoresetMode
 
-from mopo.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
+from mopo.imagination.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
 
 
 def identity_vector_env(make_env, model, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> ImaginationVectorEnv:

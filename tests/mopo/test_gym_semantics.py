@@ -22,7 +22,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.wrappers import RecordEpisodeStatistics as PerEnvStatistics
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
-from mopo.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
+from mopo.imagination.gym_adapter import ImaginationSingleEnv, ImaginationVectorEnv
 
 NUM_ENVS, HORIZON, STEPS = 4, 3, 9
 RESTARTED = np.array([True, True, False, False])

@@ -11,16 +11,16 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.collect import CollectConfig, runner_config
-from mopo.episodes import END_CAUSES
-from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
-from mopo.imagination_events import EventsConfig
-from mopo.imagination_factory import make_imagination_env
-from mopo.mopo_config import MopoConfig
-from worldmodel.config import from_dict, load_config, to_dict, upgrade
-from worldmodel.errors import ConfigError
-from worldmodel.reference import measure_reference
+from envs.collect.collection import CollectConfig, runner_config
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.env import ImaginationEnv
+from mopo.imagination.episodes import END_CAUSES
+from mopo.imagination.events import EventsConfig
+from mopo.imagination.factory import make_imagination_env
+from mopo.policy.mopo_config import MopoConfig
+from worldmodel.base.config import from_dict, load_config, to_dict, upgrade
+from worldmodel.base.errors import ConfigError
+from worldmodel.evaluation.reference import measure_reference
 
 
 def random_actions(env: ImaginationEnv, seed: int = 0) -> torch.Tensor:

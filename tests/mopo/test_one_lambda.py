@@ -9,19 +9,19 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.backend_comparison import Rollout
-from mopo.dynamics import load_imagination_data
-from mopo.imagination_config import ImaginationConfig
-from mopo.penalty import resolve_penalty
-from mopo.selection import CandidateScorer, confident_return
-from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
+from mopo.evaluation.backend_comparison import Rollout
+from mopo.evaluation.sim_evaluator import SimEvalConfig, SimEvaluator
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.data import load_imagination_data
+from mopo.imagination.penalty import resolve_penalty
+from mopo.policy.selection import CandidateScorer, confident_return
 from tests.mopo.test_train import TINY_WM
-from worldmodel.checkpoint import load_checkpoint, load_world_model
-from worldmodel.config import load_config
-from worldmodel.io import atomic_torch_save
-from worldmodel.reference import DEFINITION, ESTIMATORS, measure_reference, reference_uncertainty
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.base.io import atomic_torch_save
+from worldmodel.evaluation.reference import DEFINITION, ESTIMATORS, measure_reference, reference_uncertainty
+from worldmodel.run.checkpoint import load_checkpoint, load_world_model
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

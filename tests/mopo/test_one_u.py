@@ -1,7 +1,7 @@
 """One u: the imagination's per-step uncertainty is the trainer's / validation's at the same forecast step, and u_ref.
 
-The same real histories and data actions go through :func:`worldmodel.rollout.autoregressive_rollout` (what the
-trainer's truncation, the validation and the calibration measure) and through the :class:`ImaginationEnv` (the
+The same real histories and data actions go through :func:`worldmodel.truncation.rollout.autoregressive_rollout` (what
+the trainer's truncation, the validation and the calibration measure) and through the :class:`ImaginationEnv` (the
 policy's actions replaced by the data actions); at every forecast step the per-env u and its batch mean agree.
 """
 
@@ -16,15 +16,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.imagination import ImaginationEnv
-from mopo.imagination_config import ImaginationConfig
-from mopo.starts import start_rows
-from worldmodel.checkpoint import LoadedWorldModel
-from worldmodel.errors import ConfigError
-from worldmodel.model import WorldModel
-from worldmodel.reference import DEFINITION, measure_reference, reference_uncertainty
-from worldmodel.rollout import autoregressive_rollout
-from worldmodel.uncertainty import epistemic
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.env import ImaginationEnv
+from mopo.imagination.starts import start_rows
+from worldmodel.base.errors import ConfigError
+from worldmodel.evaluation.reference import DEFINITION, measure_reference, reference_uncertainty
+from worldmodel.model.network import WorldModel
+from worldmodel.model.uncertainty import epistemic
+from worldmodel.run.checkpoint import LoadedWorldModel
+from worldmodel.truncation.rollout import autoregressive_rollout
 
 STEPS = 6
 NUM_ENVS = 8

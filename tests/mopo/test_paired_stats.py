@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mopo.paired_stats import (
+from mopo.evaluation.paired_stats import (
     PERMUTATIONS,
     common_seeds,
     describe,

@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-import mopo.pipeline
-import mopo.sweep
-from mopo.cli import main
+import mopo.experiments.pipeline
+import mopo.experiments.sweep
+from mopo.cli.main import main
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.config import load_config, parse_overrides
+from worldmodel.base.config import load_config, parse_overrides
 
 
 def _tiny_pipeline(tmp_path: Path) -> list[str]:
@@ -86,8 +86,8 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
     def refuse(*args, **kwargs):
         raise AssertionError("a finished stage ran again")
 
-    monkeypatch.setattr(mopo.pipeline, "collect", refuse)
-    monkeypatch.setattr(mopo.sweep, "train_policy", refuse)
+    monkeypatch.setattr(mopo.experiments.pipeline, "collect", refuse)
+    monkeypatch.setattr(mopo.experiments.sweep, "train_policy", refuse)
     # The pipeline's own world-model stage rewrites metrics.jsonl on resume; the baseline is not touched.
     trained = [out / "world_model" / "checkpoint.pt", *(out / "world_model_baseline").glob("*")]
     before = [path.stat().st_mtime_ns for path in trained]
@@ -102,8 +102,8 @@ def test_on_ray_the_world_model_trains_beside_its_baseline(tmp_path: Path) -> No
     try:
         updates: list[tuple[str, dict]] = []
         args = _tiny_pipeline(tmp_path)
-        config = load_config(mopo.pipeline.PipelineConfig, None, [*args[1:], "backend=ray"])
-        mopo.pipeline.run_pipeline(config, progress=lambda stage, info: updates.append((stage, info)))
+        config = load_config(mopo.experiments.pipeline.PipelineConfig, None, [*args[1:], "backend=ray"])
+        mopo.experiments.pipeline.run_pipeline(config, progress=lambda stage, info: updates.append((stage, info)))
     finally:
         ray.shutdown()
     # Both world models were cells of the comparison (trained there, on Ray); the world-model stage found its

@@ -11,7 +11,7 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from mopo.policy_file import EXPORT_FILES, export_policy, load_policy
+from mopo.policy.policy_file import EXPORT_FILES, export_policy, load_policy
 
 OBS_DIM, ACTION_DIM = 5, 3
 

@@ -19,13 +19,13 @@ import pytest
 import torch
 
 from envs import make_task
-from mopo.cli import main
-from mopo.dynamics import load_imagination_data
-from mopo.replay_data import MAX_RELATIVE_ERROR, MIN_CORRELATION, episode_chains, replay_dataset
-from mopo.replay_model import replay_world_model
+from mopo.cli.main import main
+from mopo.diagnostics.replay_data import MAX_RELATIVE_ERROR, MIN_CORRELATION, episode_chains, replay_dataset
+from mopo.diagnostics.replay_model import replay_world_model
+from mopo.imagination.data import load_imagination_data
 from tests.mopo import test_anymal_imagination as shared
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import EndReason
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import EndReason
 
 anymal_task = shared.anymal_task
 anymal_dataset = shared.anymal_dataset

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from mopo.penalty import UncertaintyPenalty, reward_scale
-from worldmodel.errors import ConfigError
-from worldmodel.reference import ReferenceUncertainty
+from mopo.imagination.penalty import UncertaintyPenalty, reward_scale
+from worldmodel.base.errors import ConfigError
+from worldmodel.evaluation.reference import ReferenceUncertainty
 
 
 def test_reward_scale_is_the_std_of_the_training_steps(train_windows) -> None:

@@ -9,12 +9,12 @@ import pytest
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from envs.collect import CollectConfig
-from envs.ppo import runner_config
-from mopo.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks, UpdateRecord
+from envs.collect.collection import CollectConfig
+from envs.collect.ppo import runner_config
+from mopo.policy.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks, UpdateRecord
 from tests.reliability.test_untrusted_files import write_code_running
-from worldmodel.errors import NonFiniteTrainingError, UnsafeFileError
-from worldmodel.metrics import JsonlWriter, MetricLogger, read_jsonl
+from worldmodel.base.errors import NonFiniteTrainingError, UnsafeFileError
+from worldmodel.base.metrics import JsonlWriter, MetricLogger, read_jsonl
 
 
 def tiny_train_config(algorithm: str = MOPO_PPO) -> dict:

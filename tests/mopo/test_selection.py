@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 import torch
 
-from mopo.dynamics import load_imagination_data
-from mopo.imagination_config import ImaginationConfig
-from mopo.mopo_config import MopoConfig
-from mopo.policy_file import load_policy
-from mopo.selection import CRITERION, CandidateScorer, choose, hindsight, read_candidates, select
-from mopo.sim_evaluator import SimEvalConfig
-from mopo.train import train_policy
+from mopo.evaluation.sim_evaluator import SimEvalConfig
+from mopo.imagination.config import ImaginationConfig
+from mopo.imagination.data import load_imagination_data
+from mopo.policy.mopo_config import MopoConfig
+from mopo.policy.policy_file import load_policy
+from mopo.policy.selection import CRITERION, CandidateScorer, choose, hindsight, read_candidates, select
+from mopo.policy.train import train_policy
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.checkpoint import load_world_model
-from worldmodel.config import load_config
-from worldmodel.metrics import read_jsonl
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.run.checkpoint import load_world_model
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

@@ -10,17 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import mopo.sweep
-import mopo.yardstick
-from mopo.behaviour import behaviour_at_starts
-from mopo.report import sweep_table
-from mopo.sweep import SweepConfig, load_sweep_config, run_sweep
-from mopo.yardstick import behaviour_checkpoint, cell_yardstick
+import mopo.diagnostics.yardstick
+import mopo.experiments.sweep
+from mopo.diagnostics.yardstick import behaviour_checkpoint, cell_yardstick
+from mopo.evaluation.behaviour import behaviour_at_starts
+from mopo.experiments.sweep import SweepConfig, load_sweep_config, run_sweep
+from mopo.reports.report import sweep_table
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.config import load_config
-from worldmodel.errors import ConfigError
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def resumed(wm_run: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     folder = tmp_path_factory.mktemp("sweep")
     trained: list[float] = []
     evaluated: list[str] = []
-    real_train, real_evaluate = mopo.sweep.train_policy, mopo.yardstick.evaluate_policy
+    real_train, real_evaluate = mopo.experiments.sweep.train_policy, mopo.diagnostics.yardstick.evaluate_policy
 
     def counting_train(config, progress=None):
         trained.append(config.imagination.penalty_lambda)
@@ -53,8 +53,8 @@ def resumed(wm_run: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
         return real_evaluate(config)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(mopo.sweep, "train_policy", counting_train)
-        patch.setattr(mopo.yardstick, "evaluate_policy", counting_evaluate)
+        patch.setattr(mopo.experiments.sweep, "train_policy", counting_train)
+        patch.setattr(mopo.diagnostics.yardstick, "evaluate_policy", counting_evaluate)
         run_sweep(*load_sweep_config(None, sweep_overrides(wm_run, folder, "[0.0]")))
         first = (list(trained), list(evaluated))
         result = run_sweep(*load_sweep_config(None, sweep_overrides(wm_run, folder, "[0.0, 2.0]")))

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mopo.lambda_rule import pick_offline, pick_simulated
-from mopo.report import sweep_decision, sweep_table
-from mopo.sweep_summary import (
+from mopo.reports.lambda_rule import pick_offline, pick_simulated
+from mopo.reports.report import sweep_decision, sweep_table
+from mopo.reports.sweep_summary import (
     behaviour_note,
     continuation_note,
     continuation_table,
@@ -23,8 +23,8 @@ from mopo.sweep_summary import (
 
 
 def yardstick(behaviour: float | None = 10.0, complete: int = 4, starts: int = 32) -> dict:
-    """A cell's yardstick (mopo.yardstick.cell_yardstick): the checkpoint's returns (None: no checkpoint) and the
-    data's continuation on ``complete`` of ``starts`` starts."""
+    """A cell's yardstick (mopo.diagnostics.yardstick.cell_yardstick): the checkpoint's returns (None: no checkpoint)
+    and the data's continuation on ``complete`` of ``starts`` starts."""
     evaluated = behaviour is not None
     data = {"starts": starts, "complete_starts": complete, "data_return": -4.0 if complete else None}
     data["offline_simulated_return"] = 1.0 if complete else None

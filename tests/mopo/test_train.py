@@ -12,15 +12,15 @@ import pytest
 import torch
 from onnx.reference import ReferenceEvaluator
 
-from mopo.evaluate import evaluate_policy, load_evaluate_config
-from mopo.mopo_config import MopoConfig
-from mopo.policy_file import POLICY_METADATA, load_policy
-from mopo.train import train_policy
-from worldmodel.config import load_config
-from worldmodel.errors import ConfigError
-from worldmodel.metrics import read_jsonl
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from mopo.policy.evaluate import evaluate_policy, load_evaluate_config
+from mopo.policy.mopo_config import MopoConfig
+from mopo.policy.policy_file import POLICY_METADATA, load_policy
+from mopo.policy.train import train_policy
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 TINY_WM = [
     "device=cpu",

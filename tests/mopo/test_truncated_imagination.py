@@ -7,7 +7,7 @@ import math
 
 import torch
 
-from mopo.episodes import END_CAUSES
+from mopo.imagination.episodes import END_CAUSES
 from tests.mopo.test_one_u import small_step_model
 
 UNCERTAIN = END_CAUSES.index("uncertainty_time_outs")

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mopo.yardstick import cell_yardstick
+from mopo.diagnostics.yardstick import cell_yardstick
 from tests.worldmodel.test_dataset import make_meta, make_segment
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import EndReason
-from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import EndReason
+from worldmodel.data.writer import DatasetWriter
 
 
 @pytest.fixture

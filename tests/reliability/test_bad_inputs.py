@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import torch
 
-from mopo.cli import main
+from mopo.cli.main import main
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
-from worldmodel.dataset_format import DatasetError, DatasetMeta
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.io import provenance
+from worldmodel.base.errors import ConfigError
+from worldmodel.base.io import provenance
+from worldmodel.data.format import DatasetError, DatasetMeta
+from worldmodel.data.writer import DatasetWriter
 
 
 @dataclass

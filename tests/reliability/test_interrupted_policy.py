@@ -2,8 +2,8 @@
 iteration logged once, finished cells not retrained, and the numbers of an uninterrupted run where the run promises
 them.
 
-What a resume promises (mopo/train.py): a run killed before its first checkpoint restarts from scratch and ends bit
-equal to an uninterrupted run; a run resumed from a checkpoint at iteration k keeps everything up to k as the
+What a resume promises (mopo/policy/train.py): a run killed before its first checkpoint restarts from scratch and ends
+bit equal to an uninterrupted run; a run resumed from a checkpoint at iteration k keeps everything up to k as the
 uninterrupted run wrote it, but its imagined env restarts from fresh histories (drawn with ``seed + k``), so from k on
 it equals a run stopped cleanly at k and resumed (reproducible), not the uninterrupted run (not bit-identical by
 design).
@@ -24,16 +24,16 @@ from typing import Any
 import pytest
 import torch
 
-from envs.collect import CollectConfig, collect
-from mopo.cli import main
-from mopo.mopo_config import MopoConfig
-from mopo.sweep import cell_name, load_sweep_config, run_sweep
-from mopo.train import train_policy
+from envs.collect.collection import CollectConfig, collect
+from mopo.cli.main import main
+from mopo.experiments.sweep import cell_name, load_sweep_config, run_sweep
+from mopo.policy.mopo_config import MopoConfig
+from mopo.policy.train import train_policy
 from tests.mopo.test_train import TINY_WM, tiny_overrides
-from worldmodel.config import load_config
-from worldmodel.metrics import read_jsonl
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.trainer import Trainer
 
 ROOT = Path(__file__).resolve().parents[2]
 ITERATIONS = 4
@@ -75,7 +75,7 @@ def start(command: str, overrides: list[str], log: Path) -> subprocess.Popen[byt
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     with log.open("wb") as out:
         return subprocess.Popen(
-            [sys.executable, "-m", "mopo.cli", command, *overrides], cwd=ROOT, env=env, stdout=out, stderr=out
+            [sys.executable, "-m", "mopo.cli.main", command, *overrides], cwd=ROOT, env=env, stdout=out, stderr=out
         )
 
 

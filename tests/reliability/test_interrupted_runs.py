@@ -12,11 +12,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.cli import main
+from mopo.cli.main import main
 from tests.worldmodel.test_trainer import TINY, tiny_config
-from worldmodel.lock import FolderLockedError
-from worldmodel.metrics import read_jsonl
-from worldmodel.trainer import Trainer
+from worldmodel.base.lock import FolderLockedError
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.training.trainer import Trainer
 
 ROOT = Path(__file__).resolve().parents[2]
 ITERATIONS = 8
@@ -39,7 +39,7 @@ def uninterrupted(linear_data: Path, tmp_path_factory: pytest.TempPathFactory) -
 def start_train_wm(args: list[str]) -> subprocess.Popen[bytes]:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "mopo.cli", "train-wm", *args], cwd=ROOT, env=env, stderr=subprocess.PIPE
+        [sys.executable, "-m", "mopo.cli.main", "train-wm", *args], cwd=ROOT, env=env, stderr=subprocess.PIPE
     )
 
 

@@ -8,12 +8,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from mopo.cli import main
+from mopo.cli.main import main
 from tests.worldmodel.test_trainer import tiny_config
-from worldmodel.checkpoint import load_world_model
-from worldmodel.errors import ConfigError, NonFiniteTrainingError
-from worldmodel.metrics import read_jsonl
-from worldmodel.trainer import Trainer
+from worldmodel.base.errors import ConfigError, NonFiniteTrainingError
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.run.checkpoint import load_world_model
+from worldmodel.training.trainer import Trainer
 
 
 @pytest.mark.parametrize(

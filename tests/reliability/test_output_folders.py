@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from mopo.cli import main
-from worldmodel.lock import FolderLock, FolderLockedError
+from mopo.cli.main import main
+from worldmodel.base.lock import FolderLock, FolderLockedError
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 _HOLD = (
-    "import sys, time; from worldmodel.lock import FolderLock\nwith FolderLock(sys.argv[1], 'test'):\n"
+    "import sys, time; from worldmodel.base.lock import FolderLock\nwith FolderLock(sys.argv[1], 'test'):\n"
     "    print('held', flush=True); time.sleep(60)"
 )
 
@@ -85,7 +85,7 @@ def test_a_running_sweep_process_is_refused_by_a_second_one(files: Path, tmp_pat
     out = tmp_path / "sweep"
     with FolderLock(out, "sweep"):  # this process is the first sweep; the second is a real `mopo sweep`
         done = subprocess.run(
-            [sys.executable, "-m", "mopo.cli", *command("sweep", out, files)],
+            [sys.executable, "-m", "mopo.cli.main", *command("sweep", out, files)],
             cwd=ROOT,
             env=ENV,
             capture_output=True,
@@ -138,10 +138,11 @@ def _private_mount_works() -> bool:
 
 needs_mount = pytest.mark.skipif(not _private_mount_works(), reason="no private tmpfs mount here (needs root)")
 
-# Runs each command of argv lists (JSON in argv[1]) through mopo.cli.main, printing [exit code, stderr] per command.
+# Runs each command of argv lists (JSON in argv[1]) through mopo.cli.main.main, printing [exit code, stderr] per
+# command.
 _RUN_ALL = """
 import contextlib, io, json, sys
-from mopo.cli import main
+from mopo.cli.main import main
 results = []
 for argv in json.loads(sys.argv[1]):
     err = io.StringIO()

@@ -2,7 +2,7 @@
 
 A file written with ``torch.save`` that, unpickled, calls ``Path.touch(marker)`` (a stand-in for ``os.system``) is put
 where a command reads a checkpoint; the command, run through the real CLI entry, must end with one line naming the
-file, raise :class:`~worldmodel.errors.UnsafeFileError` under ``--debug``, and the marker must not exist. The files
+file, raise :class:`~worldmodel.base.errors.UnsafeFileError` under ``--debug``, and the marker must not exist. The files
 today's writers make load weights-only (round trip), so does a world-model checkpoint as earlier versions wrote it
 (old key names, fewer entries), and a file holding another type (a numpy scalar) is refused with what to do.
 """
@@ -20,16 +20,16 @@ import pytest
 import torch
 import yaml
 
-from envs.collect import CollectConfig, collect
-from mopo.cells import CellsFailedError
-from mopo.cli import main
-from mopo.selection import candidate_path
+from envs.collect.collection import CollectConfig, collect
+from mopo.cli.main import main
+from mopo.experiments.cells import CellsFailedError
+from mopo.policy.selection import candidate_path
 from tests.mopo.test_train import TINY_WM, tiny_overrides
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
-from worldmodel.checkpoint import CHECKPOINT_FORMAT, load_world_model
-from worldmodel.config import parse_overrides
-from worldmodel.errors import ConfigError, UnsafeFileError
-from worldmodel.safe_load import load_weights_only
+from worldmodel.base.config import parse_overrides
+from worldmodel.base.errors import ConfigError, UnsafeFileError
+from worldmodel.base.safe_load import load_weights_only
+from worldmodel.run.checkpoint import CHECKPOINT_FORMAT, load_world_model
 
 UNSAFE = "holds code or objects other than tensors and plain data"
 

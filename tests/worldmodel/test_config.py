@@ -8,8 +8,8 @@ from typing import ClassVar, Literal
 
 import pytest
 
-from worldmodel.config import from_dict, load_config, parse_overrides, to_dict, upgrade
-from worldmodel.errors import ConfigError
+from worldmodel.base.config import from_dict, load_config, parse_overrides, to_dict, upgrade
+from worldmodel.base.errors import ConfigError
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Ranges declared in the schema: every int and float field of every command's config declares its valid range
-(:func:`worldmodel.ranges.bounded`), its default lies in it, and a value outside it (below, above, NaN, an infinity)
-is refused at load with one line that names the dotted key, the value and the range."""
+(:func:`worldmodel.base.ranges.bounded`), its default lies in it, and a value outside it (below, above, NaN, an
+infinity) is refused at load with one line that names the dotted key, the value and the range."""
 
 from __future__ import annotations
 
@@ -12,22 +12,22 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import pytest
 
-from envs.collect import CollectConfig
-from envs.dataset_io import ExportConfig, ImportConfig
-from mopo.compare import CompareConfig
-from mopo.evaluate import EvaluateConfig
-from mopo.film import FilmConfig
-from mopo.mopo_config import MopoConfig
-from mopo.pipeline import PipelineConfig
-from mopo.reward_replay import ReplayConfig
-from mopo.sweep import SweepConfig
-from worldmodel.calibrate import CalibrateConfig
-from worldmodel.config import load_config
-from worldmodel.errors import ConfigError
-from worldmodel.evaluate import EvalConfig
-from worldmodel.horizon import TruncationConfig
-from worldmodel.ranges import Range, field_range, is_integer_hint
-from worldmodel.train_config import TrainConfig
+from envs.collect.collection import CollectConfig
+from envs.collect.dataset_io import ExportConfig, ImportConfig
+from mopo.diagnostics.reward_replay import ReplayConfig
+from mopo.experiments.compare import CompareConfig
+from mopo.experiments.pipeline import PipelineConfig
+from mopo.experiments.sweep import SweepConfig
+from mopo.policy.evaluate import EvaluateConfig
+from mopo.policy.mopo_config import MopoConfig
+from mopo.reports.film import FilmConfig
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.base.ranges import Range, field_range, is_integer_hint
+from worldmodel.evaluation.evaluate import EvalConfig
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.calibrate import CalibrateConfig
+from worldmodel.truncation.schedules import TruncationConfig
 
 # The top-level config of every command; the walk below reaches every nested section (PPO, actor, critic, model,
 # data, truncation, optim, loss, log, imagination, eval, the cells engine).
@@ -77,7 +77,7 @@ def test_every_numeric_field_declares_a_range_its_default_lies_in() -> None:
     fields = [(cls.__name__, *entry) for cls in COMMANDS for entry in numeric_fields(cls)]
     assert len(fields) > 100  # the walk reached the nested sections
     missing = [f"{name}.{key}" for name, key, f, _ in fields if field_range(f) is None]
-    assert missing == [], f"declare a range with worldmodel.ranges.bounded(...) for {missing}"
+    assert missing == [], f"declare a range with worldmodel.base.ranges.bounded(...) for {missing}"
     for _, key, f, hint in fields:
         field_range(f).check(key, _default(f), is_integer_hint(hint))  # raises for a default out of its own range
 

@@ -12,10 +12,14 @@ import torch
 import yaml
 
 from tests.worldmodel.test_trainer import TINY, write_linear_dataset
-from worldmodel.calibrate import CalibrateConfig, calibrate
-from worldmodel.checkpoint import load_world_model
-from worldmodel.config import load_config
-from worldmodel.conformal import (
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.evaluation.reference import reference_uncertainty
+from worldmodel.run.checkpoint import load_world_model
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.calibrate import CalibrateConfig, calibrate
+from worldmodel.training.trainer import Trainer
+from worldmodel.truncation.conformal import (
     anchor_step_uncertainty,
     conformal_rank,
     conformal_threshold,
@@ -23,12 +27,8 @@ from worldmodel.conformal import (
     held_out_split,
     minimum_scores,
 )
-from worldmodel.errors import ConfigError
-from worldmodel.reference import reference_uncertainty
-from worldmodel.rollout import autoregressive_rollout
-from worldmodel.thresholds import lookup_conformal_threshold
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.truncation.rollout import autoregressive_rollout
+from worldmodel.truncation.thresholds import lookup_conformal_threshold
 
 ALPHA = 0.2
 """The tests' miscoverage: not the default 0.1, so that a lost alpha shows."""

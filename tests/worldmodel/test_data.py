@@ -9,8 +9,12 @@ import pytest
 import torch
 
 from tests.worldmodel.test_dataset import make_meta, make_segment, write_dataset
-from worldmodel.config import from_dict
-from worldmodel.data import (
+from worldmodel.base.config import from_dict
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetError
+from worldmodel.data.normalizer import Normalizer
+from worldmodel.data.windows import (
     DataConfig,
     DeviceArrays,
     WindowData,
@@ -18,11 +22,7 @@ from worldmodel.data import (
     split_segments,
     window_starts,
 )
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetError
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.normalizer import Normalizer
+from worldmodel.data.writer import DatasetWriter
 
 LENGTHS = [63, 64, 100, 128, 200]
 # segment starts 0, 63, 127, 227, 355; windows of 64 at stride 32 while start + 64 <= L:

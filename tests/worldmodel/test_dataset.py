@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetError, DatasetMeta, EndReason
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.io import provenance
+from worldmodel.base.io import provenance
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetError, DatasetMeta, EndReason
+from worldmodel.data.writer import DatasetWriter
 
 STATE_DIM, ACTION_DIM = 5, 2
 
@@ -207,7 +207,7 @@ _KILLED_WRITER = """
 import sys, numpy as np
 sys.path.insert(0, {root!r})
 from tests.worldmodel.test_dataset import make_meta, make_segment
-from worldmodel.dataset_writer import DatasetWriter
+from worldmodel.data.writer import DatasetWriter
 meta = make_meta(contact_dim=2)
 writer = DatasetWriter({path!r}, meta, flush_every=0)
 for i in range(100000):

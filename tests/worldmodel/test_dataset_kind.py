@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from worldmodel.dataset_kind import STATISTICS_TOLERANCE, check_kind, kind_differences, sample_rows
+from worldmodel.data.kind import STATISTICS_TOLERANCE, check_kind, kind_differences, sample_rows
 
 NAMES = ["height[0]", "speed[0]"]
 

@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from tests.worldmodel.test_trainer import tiny_config, write_linear_dataset
-from worldmodel.metrics import read_jsonl
-from worldmodel.trainer import Trainer
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.training.trainer import Trainer
 
 # 2 bootstrap single-step iterations, 1 full-horizon one, then adaptive main iterations whose batch-mean u
 # (about 0.016 at step 1, 0.028 at step 32 on this data) crosses T = 0.021 mid-rollout: they stop near step 20.

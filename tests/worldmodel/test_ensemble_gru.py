@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from worldmodel.ensemble import BatchedGRU
+from worldmodel.model.ensemble import BatchedGRU
 
 E, B, T, INPUT, H, LAYERS = 3, 4, 6, 5, 7, 2
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from mopo.cli import main
+from mopo.cli.main import main
 from tests.worldmodel.test_trainer import tiny_config, write_linear_dataset
-from worldmodel.checkpoint import load_world_model
-from worldmodel.data import load_splits
-from worldmodel.errors import ConfigError
-from worldmodel.evaluate import EvalConfig, evaluate_run, rollout_errors
-from worldmodel.trainer import Trainer
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.windows import load_splits
+from worldmodel.evaluation.evaluate import EvalConfig, evaluate_run, rollout_errors
+from worldmodel.run.checkpoint import load_world_model
+from worldmodel.training.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

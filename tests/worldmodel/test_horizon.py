@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import pytest
 
-from worldmodel.errors import ConfigError
-from worldmodel.horizon import (
+from worldmodel.base.errors import ConfigError
+from worldmodel.truncation.schedules import (
     Adaptive,
     Fixed,
     Scripted,

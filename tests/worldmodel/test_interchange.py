@@ -7,10 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetError, DatasetMeta, EndReason
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.interchange import (
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetError, DatasetMeta, EndReason
+from worldmodel.data.interchange import (
     END_REASON_KEY,
     from_d4rl,
     load_d4rl,
@@ -19,6 +18,7 @@ from worldmodel.interchange import (
     to_d4rl,
     write_segments,
 )
+from worldmodel.data.writer import DatasetWriter
 
 STATE_DIM, ACTION_DIM = 3, 2
 REASONS = [EndReason.TERMINATED, EndReason.SEGMENT_CAP, EndReason.TIME_OUT, EndReason.COLLECTION_END]
@@ -126,7 +126,7 @@ def test_bad_d4rl_input_is_named(tmp_path: Path) -> None:
 def test_minari_round_trip_keeps_end_reasons_contacts_and_meta(tmp_path: Path) -> None:
     pytest.importorskip("minari")
     gymnasium = pytest.importorskip("gymnasium")
-    from worldmodel.minari_io import META_KEY, read_minari, write_minari
+    from worldmodel.data.minari_io import META_KEY, read_minari, write_minari
 
     dataset = write(tmp_path / "d", [3, 2, 4, 5], make_meta(contact_dim=2))
     box = gymnasium.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)

@@ -17,14 +17,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from worldmodel.io import atomic_torch_save, atomic_write, atomic_write_text
+from worldmodel.base.io import atomic_torch_save, atomic_write, atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # Saves a small tensor, then one of 400 kB over it (argv: the file); prints the error and what the folder holds.
 _SAVE_TOO_MUCH = """
 import json, os, sys, torch
-from worldmodel.io import atomic_torch_save
+from worldmodel.base.io import atomic_torch_save
 path = sys.argv[1]
 atomic_torch_save(path, torch.zeros(10))
 try:
@@ -119,7 +119,7 @@ def test_a_runtime_error_that_is_not_a_write_passes_unchanged(tmp_path: Path) ->
 
 
 def test_a_lock_taken_over_from_a_dead_writer_removes_its_half_written_temporaries(tmp_path: Path) -> None:
-    from worldmodel.lock import LOCK_FILE, FolderLock
+    from worldmodel.base.lock import LOCK_FILE, FolderLock
 
     run = tmp_path / "run"
     (run / "exported" / ".export.k3j2").mkdir(parents=True)

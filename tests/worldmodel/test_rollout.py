@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from worldmodel.horizon import Adaptive, Fixed
-from worldmodel.model import ModelConfig, WorldModel
-from worldmodel.rollout import autoregressive_rollout
+from worldmodel.model.network import ModelConfig, WorldModel
+from worldmodel.truncation.rollout import autoregressive_rollout
+from worldmodel.truncation.schedules import Adaptive, Fixed
 
 
 class CountingModel(WorldModel):

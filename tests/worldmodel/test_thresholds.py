@@ -17,22 +17,22 @@ import pytest
 import yaml
 
 from tests.worldmodel.test_trainer import TINY, tiny_config, write_linear_dataset
-from worldmodel.calibrate import CalibrateConfig, calibrate
-from worldmodel.config import from_dict, load_config
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetMeta
-from worldmodel.dataset_kind import RUN_KEYS, check_kind, dataset_kind
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.thresholds import (
+from worldmodel.base.config import from_dict, load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetMeta
+from worldmodel.data.kind import RUN_KEYS, check_kind, dataset_kind
+from worldmodel.data.writer import DatasetWriter
+from worldmodel.run.train_config import TrainConfig, resolve_schedule
+from worldmodel.training.calibrate import CalibrateConfig, calibrate
+from worldmodel.training.trainer import Trainer
+from worldmodel.truncation.thresholds import (
     ThresholdSourceWarning,
     dataset_id,
     estimator_key,
     lookup_threshold,
     read_thresholds,
 )
-from worldmodel.train_config import TrainConfig, resolve_schedule
-from worldmodel.trainer import Trainer
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SEGMENTS = 8
@@ -204,8 +204,8 @@ def test_committed_files_know_their_task(data: Path) -> None:
 def test_committed_quick_kinds_are_what_the_quick_collection_makes(robot: str) -> None:
     # A new user's `mopo collect --config configs/<robot>/collect.yaml` is the kind the quick thresholds record, so
     # its quick runs use them without a warning whatever rows its CPU gives.
-    from envs.collect import CollectConfig
-    from worldmodel.config import load_config, to_dict
+    from envs.collect.collection import CollectConfig
+    from worldmodel.base.config import load_config, to_dict
 
     collect = load_config(CollectConfig, CONFIGS / robot / "collect.yaml", [])
     kind = yaml.safe_load((CONFIGS / robot / "thresholds_quick.yaml").read_text())["ensemble"]["source"]["kind"]
@@ -250,7 +250,8 @@ def test_malformed_source_is_refused(data: Path, thresholds: Path, tmp_path: Pat
 SHIPPED = sorted(CONFIGS.glob("*/thresholds*.yaml"))
 """The frozen thresholds the repository ships (configs/<robot>/thresholds_<tier>.yaml)."""
 WRITTEN_KEYS = {"thresholds", "source", "per_run", "runs", "warmup", "calibrate_config", "versions"}
-"""What ``mopo calibrate`` writes into every entry (worldmodel/calibrate.py); with ``alpha`` also ``conformal``."""
+"""What ``mopo calibrate`` writes into every entry (worldmodel/training/calibrate.py); with ``alpha`` also
+``conformal``."""
 
 
 def stand_in(source: dict, path: Path) -> Path:

@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-from worldmodel.calibrate import CalibrateConfig, calibrate
-from worldmodel.checkpoint import load_world_model
-from worldmodel.config import load_config
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_format import DatasetMeta
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.io import provenance
-from worldmodel.metrics import read_jsonl
-from worldmodel.thresholds import lookup_threshold
-from worldmodel.train_config import TrainConfig
-from worldmodel.trainer import Trainer
+from worldmodel.base.config import load_config
+from worldmodel.base.errors import ConfigError
+from worldmodel.base.io import provenance
+from worldmodel.base.metrics import read_jsonl
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.format import DatasetMeta
+from worldmodel.data.writer import DatasetWriter
+from worldmodel.run.checkpoint import load_world_model
+from worldmodel.run.train_config import TrainConfig
+from worldmodel.training.calibrate import CalibrateConfig, calibrate
+from worldmodel.training.trainer import Trainer
+from worldmodel.truncation.thresholds import lookup_threshold
 
 STATE_DIM, ACTION_DIM = 4, 2
 

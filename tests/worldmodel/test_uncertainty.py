@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from tests.worldmodel.test_trainer import tiny_config, write_linear_dataset
-from worldmodel.dataset import TrajectoryDataset
-from worldmodel.dataset_writer import DatasetWriter
-from worldmodel.errors import ConfigError
-from worldmodel.model import ModelConfig, Prediction, WorldModel
-from worldmodel.trainer import Trainer
-from worldmodel.uncertainty import aleatoric, batch_uncertainty, epistemic, max_predicted_std
+from worldmodel.base.errors import ConfigError
+from worldmodel.data.dataset import TrajectoryDataset
+from worldmodel.data.writer import DatasetWriter
+from worldmodel.model.network import ModelConfig, Prediction, WorldModel
+from worldmodel.model.uncertainty import aleatoric, batch_uncertainty, epistemic, max_predicted_std
+from worldmodel.training.trainer import Trainer
 
 
 def _prediction() -> Prediction:
