@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from envs.sim.make import make_env
 
 

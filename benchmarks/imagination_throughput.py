@@ -38,7 +38,7 @@ import torch
 from timing import best_time, matmul_peak, strict_fp32
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from mopo.imagination.config import ImaginationConfig
 from mopo.imagination.env import ImaginationEnv
 from worldmodel.data.dataset import TrajectoryDataset

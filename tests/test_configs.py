@@ -23,7 +23,7 @@ CONFIGS = ROOT / "configs"
 
 def load_any(path: Path) -> object:
     """Loads a config file with the loader of its command (chosen by the file name)."""
-    from envs.collect.collection import CollectConfig
+    from envs.collection.collect import CollectConfig
     from mopo.experiments.sweep import load_sweep_config
     from mopo.policy.mopo_config import MopoConfig
     from mopo.reports.film import FilmConfig
@@ -223,7 +223,7 @@ def test_configs_saved_before_the_renames_upgrade_to_the_same_config() -> None:
 
 
 def test_rsl_rl_gets_its_own_name_for_the_learning_rate_schedule() -> None:
-    from envs.collect.ppo import runner_config
+    from envs.collection.ppo import runner_config
     from mopo.policy.mopo_config import MopoConfig
 
     algorithm = runner_config(load_config(MopoConfig, None, ["ppo.learning_rate_schedule=fixed"]))["algorithm"]

@@ -1,4 +1,4 @@
-# Quick Ant-v5 collection: PPO in MuJoCo, every transition logged (envs/collect/collection.py, CollectConfig).
+# Quick Ant-v5 collection: PPO in MuJoCo, every transition logged (envs/collection/collect.py, CollectConfig).
 # 100 iterations x 16 envs x 64 steps = 102,400 transitions; about 1.5 minutes on 2 CPU cores
 # (measured: see benchmarks/collect_throughput.py). Enough to exercise the pipeline, not a paper dataset.
 task: ant

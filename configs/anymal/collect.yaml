@@ -1,5 +1,5 @@
 # Quick ANYmal-D collection: PPO in the MuJoCo ANYmal-D task, every transition logged, with the 8 contact flags
-# and the base-contact termination (envs/collect/collection.py, envs/tasks/anymal.py).
+# and the base-contact termination (envs/collection/collect.py, envs/tasks/anymal.py).
 # 66 iterations x 64 envs x 24 steps = 101,376 transitions in segments of at most 200 rows.
 # PPO as Isaac Lab's flat ANYmal-D agent (rsl-rl): 24 steps per env, 5 epochs, 4 mini-batches, lr 1e-3,
 # entropy 0.005, actor/critic 128-128-128. Enough to exercise the pipeline, not a paper dataset.

@@ -43,13 +43,13 @@ def _outputs(args: argparse.Namespace, **paths: str | Path) -> None:
 
 
 def _run_collect(args: argparse.Namespace) -> int:
-    from envs.collect.collection import CollectConfig, collect
+    from envs import CollectConfig, collect
 
     config = load_config(CollectConfig, args.config, args.overrides)
     _outputs(args, out_dir=config.out_dir)
     with Progress("collect") as progress:
         summary = collect(config, progress=progress.update)
-    from worldmodel.data.dataset import TrajectoryDataset
+    from worldmodel import TrajectoryDataset
 
     summary["dataset_summary"] = TrajectoryDataset.open(summary["dataset"]).summary()
     print(json.dumps(summary, indent=2, default=str))
@@ -57,9 +57,8 @@ def _run_collect(args: argparse.Namespace) -> int:
 
 
 def _run_train_wm(args: argparse.Namespace) -> int:
-    from worldmodel.run.train_config import TrainConfig
+    from worldmodel import TrainConfig, Trainer
     from worldmodel.training import distributed
-    from worldmodel.training.trainer import Trainer
 
     config = load_config(TrainConfig, args.config, args.overrides)
     _outputs(args, run_dir=config.run_dir)
@@ -81,7 +80,7 @@ def _check_dataset_task(path: str) -> None:
     """Refuses a dataset whose meta.json names a known task it does not fit (before any training), here because
     ``worldmodel`` knows no tasks; a dataset of a task that is not installed trains on its own dims."""
     from envs.tasks.task import check_dataset_fits, task_class, task_names
-    from worldmodel.data.dataset import TrajectoryDataset
+    from worldmodel import TrajectoryDataset
 
     meta = TrajectoryDataset.open(path, verify=False).meta
     if meta.task in task_names():
@@ -90,7 +89,7 @@ def _check_dataset_task(path: str) -> None:
 
 def _run_dataset_io(args: argparse.Namespace) -> int:
     """``export-dataset`` and ``import-dataset``: one config and one function each, the same output."""
-    from envs.collect.collection import dataset_io
+    from envs.collection import dataset_io
 
     schema, convert = {
         "export-dataset": (dataset_io.ExportConfig, dataset_io.export_dataset),
@@ -109,7 +108,7 @@ def _run_dataset_io(args: argparse.Namespace) -> int:
 
 
 def _run_tasks(args: argparse.Namespace) -> int:
-    from envs.tasks.task import describe_tasks
+    from envs import describe_tasks
 
     for task in describe_tasks():
         print(
@@ -120,7 +119,7 @@ def _run_tasks(args: argparse.Namespace) -> int:
 
 
 def _run_eval_wm(args: argparse.Namespace) -> int:
-    from worldmodel.evaluation.evaluate import EvalConfig, evaluate_runs
+    from worldmodel import EvalConfig, evaluate_runs
 
     config = load_config(EvalConfig, args.config, args.overrides)
     _outputs(args, out=config.out)
@@ -151,8 +150,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_train_policy(args: argparse.Namespace) -> int:
-    from mopo.policy.mopo_config import MopoConfig
-    from mopo.policy.train import train_policy
+    from mopo import MopoConfig, train_policy
 
     config = load_config(MopoConfig, args.config, args.overrides)
     _outputs(args, run_dir=config.run_dir)
@@ -163,7 +161,7 @@ def _run_train_policy(args: argparse.Namespace) -> int:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from mopo.policy.evaluate import evaluate_policy, load_evaluate_config
+    from mopo import evaluate_policy, load_evaluate_config
 
     config = load_evaluate_config(args.config, args.overrides)
     _outputs(args, out=config.out or config.policy)

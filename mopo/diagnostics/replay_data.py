@@ -6,8 +6,8 @@ Every transition (rows t, t + 1 of a segment; a segment's last row holds none) i
 simulator's reset starts it (``task.initial_context``: ANYmal's previous action and feet air time zero) and moves on
 with the data's actions and contacts (``task.advance_context``). An episode longer than the collector's
 ``max_segment_length`` is stored as consecutive segments that end ``SEGMENT_CAP``, the next one starting with the
-last one's final state and contacts (:class:`envs.collect.recording.SegmentRecorder`); :func:`episode_chains` joins them
-back by that shared row, so the context carries on across the cut.
+last one's final state and contacts (:class:`envs.collection.recording.SegmentRecorder`); :func:`episode_chains` joins
+them back by that shared row, so the context carries on across the cut.
 
 What a dataset cannot give: the part of the context a task draws at random (``task.drawn_context``, ANYmal's
 velocity command) is not recorded. It is drawn here as the imagination draws it (seeded), and the terms that read it
@@ -17,7 +17,7 @@ The references:
 
 - the recorded reward (``rewards.f32``), row by row (:class:`~mopo.diagnostics.paired_sums.PairedSums`: correlation,
   relative error, means), for a task whose reward is all replayable;
-- the collection's own log, ``behaviour.jsonl`` beside the dataset (:mod:`envs.collect.collection`): per PPO iteration
+- the collection's own log, ``behaviour.jsonl`` beside the dataset (:mod:`envs.collection.collect`): per PPO iteration
   the mean reward per step and, where the simulator reports them (ANYmal), each term's mean. Every iteration logs the
   same number of steps and the dataset holds each step once, so the mean over iterations is the mean over the dataset's
   transitions: each replayable term's mean and the recorded reward's mean are compared with it.

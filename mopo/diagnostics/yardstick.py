@@ -34,7 +34,7 @@ from worldmodel.base.errors import ConfigError
 from worldmodel.data.dataset import TrajectoryDataset
 
 CHECKPOINT_NAME = "ppo_final.pt"
-"""The behaviour checkpoint ``mopo collect`` writes beside its ``dataset/`` folder (:mod:`envs.collect.collection`)."""
+"""The behaviour checkpoint ``mopo collect`` writes beside its ``dataset/`` folder (:mod:`envs.collection.collect`)."""
 SIDES = ("imagined_return", "imagined_penalized_return", "simulated_return")
 """The numbers of the checkpoint's evaluation a yardstick records (the names of a sweep cell's record)."""
 

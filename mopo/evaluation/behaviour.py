@@ -3,7 +3,7 @@
 Two views, both recorded by :class:`~mopo.evaluation.sim_evaluator.SimEvaluator` in every evaluation:
 
 - :func:`behaviour_summary`: its training curve, ``behaviour.jsonl`` beside the dataset folder
-  (``envs.collect.collection``, one row per PPO iteration): last and best mean episode return and mean reward per step.
+  (``envs.collection.collect``, one row per PPO iteration): last and best mean episode return and mean reward per step.
   Its episodes run up to the simulator's time-out (Ant: 1000 steps) while an evaluation runs ``horizon`` steps, so
   compare **per step**: the evaluation's ``reward_per_step`` against ``*_mean_step_reward``; ``*_return_at_horizon`` is
   that per-step reward times ``horizon``.
@@ -77,7 +77,7 @@ def behaviour_at_starts(dataset: TrajectoryDataset, starts: np.ndarray, history:
 
 
 def behaviour_summary(path: Path, horizon: int, task: Task) -> dict[str, Any] | None:
-    """The behaviour policy's returns from ``behaviour.jsonl`` (``envs.collect.collection``), or None when it is
+    """The behaviour policy's returns from ``behaviour.jsonl`` (``envs.collection.collect``), or None when it is
     missing.
 
     Returns:

@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from mopo.diagnostics.section import diagnostics_section, run_diagnostics
 from mopo.experiments.cells import CellsConfig
 from mopo.experiments.compare import Cell, compare_cells

@@ -1,11 +1,11 @@
 """The behaviour policy's actor, from a collection's rsl-rl PPO checkpoint, as a deterministic policy.
 
-``mopo collect`` (:mod:`envs.collect.collection`) saves rsl-rl ``OnPolicyRunner`` checkpoints: ``ppo_final.pt`` in its
+``mopo collect`` (:mod:`envs.collection.collect`) saves rsl-rl ``OnPolicyRunner`` checkpoints: ``ppo_final.pt`` in its
 output folder, whose ``infos["collect_config"]`` is the collection's config, and, with TensorBoard on, rsl-rl's own
 ``ppo/model_<iteration>.pt`` (no infos: the config is then read from the collection's ``dataset/meta.json``, whose
 provenance records it). :func:`load_behaviour_actor` rebuilds the actor exactly as that collection's runner built
-it (rsl-rl's ``MLPModel`` from :func:`envs.collect.ppo.runner_config` of the recorded config) and loads its weights with
-:func:`worldmodel.base.safe_load.load_weights_only` (tensors and plain data only, never pickled code).
+it (rsl-rl's ``MLPModel`` from :func:`envs.collection.ppo.runner_config` of the recorded config) and loads its weights
+with :func:`worldmodel.base.safe_load.load_weights_only` (tensors and plain data only, never pickled code).
 
 :func:`load_behaviour_policy` returns the actor's deterministic form, rsl-rl's ``as_jit`` module (the one an
 exported offline policy is made of, :func:`mopo.policy.policy_file.export_policy`): the empirical observation normalizer
@@ -26,8 +26,8 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 from torch import nn
 
-from envs.collect.collection import CollectConfig
-from envs.collect.ppo import runner_config
+from envs.collection.collect import CollectConfig
+from envs.collection.ppo import runner_config
 from envs.tasks.task import make_task
 from worldmodel.base.config import from_dict, upgrade
 from worldmodel.base.errors import ConfigError

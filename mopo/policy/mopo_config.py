@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import torch
 
-from envs.collect.ppo import ActorConfig, CriticConfig, PPOConfig
+from envs.collection.ppo import ActorConfig, CriticConfig, PPOConfig
 from mopo.imagination.config import ImaginationConfig
 from worldmodel.base.config import replace
 from worldmodel.base.errors import ConfigError

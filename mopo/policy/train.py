@@ -48,7 +48,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.collect.ppo import rsl_rl_console, runner_config
+from envs.collection.ppo import rsl_rl_console, runner_config
 from envs.sim.vec_env import VecEnvWrapper
 from envs.tasks.task import Task, make_task
 from mopo.evaluation.sim_evaluator import SimEvalConfig, SimEvaluator

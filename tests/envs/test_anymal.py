@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from envs.sim.batched_sim import BatchedSim
 from envs.sim.make import make_env, make_vec_env
 from envs.tasks.anymal import REWARD_WEIGHTS, AnymalContext, AnymalTask

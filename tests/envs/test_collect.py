@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, CollectProgress, collect
+from envs.collection.collect import CollectConfig, CollectProgress, collect
 from envs.sim.make import make_env
 from worldmodel.base.config import load_config
 from worldmodel.base.errors import ConfigError

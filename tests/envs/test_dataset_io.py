@@ -9,8 +9,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from envs.collect.collection import CollectConfig, collect
-from envs.collect.dataset_io import ExportConfig, ImportConfig, export_dataset, import_dataset
+from envs.collection.collect import CollectConfig, collect
+from envs.collection.dataset_io import ExportConfig, ImportConfig, export_dataset, import_dataset
 from tests.worldmodel.test_trainer import TINY
 from worldmodel.base.config import load_config
 from worldmodel.base.errors import ConfigError

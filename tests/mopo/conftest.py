@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from envs.tasks.task import Task
 from mopo.imagination.config import ImaginationConfig
 from mopo.imagination.env import ImaginationEnv

@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from envs import make_task
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from envs.tasks.anymal import AnymalContext
 from envs.tasks.anymal_physics import CONTACT_NAMES
 from envs.tasks.task import Task

@@ -14,8 +14,8 @@ import pytest
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from envs.collect.collection import CollectConfig
-from envs.collect.ppo import rsl_rl_console, runner_config
+from envs.collection.collect import CollectConfig
+from envs.collection.ppo import rsl_rl_console, runner_config
 from envs.sim.make import make_vec_env
 from mopo.cli.main import main
 from mopo.policy.behaviour_policy import load_behaviour_actor, load_behaviour_policy

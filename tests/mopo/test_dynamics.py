@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from envs import batched_gym, make_task
+from envs import make_task
+from envs.sim import batched_gym
 from envs.sim.batched_gym import BatchedGymStepper
 from envs.sim.make import make_vec_env
 from envs.sim.stepping import GymStepper

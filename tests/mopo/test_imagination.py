@@ -11,7 +11,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from envs.collect.collection import CollectConfig, runner_config
+from envs.collection.collect import CollectConfig, runner_config
 from mopo.imagination.config import ImaginationConfig
 from mopo.imagination.env import ImaginationEnv
 from mopo.imagination.episodes import END_CAUSES

@@ -9,8 +9,8 @@ import pytest
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from envs.collect.collection import CollectConfig
-from envs.collect.ppo import runner_config
+from envs.collection.collect import CollectConfig
+from envs.collection.ppo import runner_config
 from mopo.policy.runner import MOPO_PPO, MopoPPO, MopoRunner, RunnerHooks, UpdateRecord
 from tests.reliability.test_untrusted_files import write_code_running
 from worldmodel.base.errors import NonFiniteTrainingError, UnsafeFileError

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 import torch
 
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from mopo.cli.main import main
 from mopo.experiments.sweep import cell_name, load_sweep_config, run_sweep
 from mopo.policy.mopo_config import MopoConfig

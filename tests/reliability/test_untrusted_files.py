@@ -20,7 +20,7 @@ import pytest
 import torch
 import yaml
 
-from envs.collect.collection import CollectConfig, collect
+from envs.collection.collect import CollectConfig, collect
 from mopo.cli.main import main
 from mopo.experiments.cells import CellsFailedError
 from mopo.policy.selection import candidate_path

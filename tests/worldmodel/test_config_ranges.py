@@ -12,8 +12,8 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import pytest
 
-from envs.collect.collection import CollectConfig
-from envs.collect.dataset_io import ExportConfig, ImportConfig
+from envs.collection.collect import CollectConfig
+from envs.collection.dataset_io import ExportConfig, ImportConfig
 from mopo.diagnostics.reward_replay import ReplayConfig
 from mopo.experiments.compare import CompareConfig
 from mopo.experiments.pipeline import PipelineConfig

@@ -8,9 +8,10 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from worldmodel.base.errors import ConfigError
+from worldmodel.model import ensemble
 from worldmodel.model.flops import ModelFlops, gru_step_flops, training_flops
 from worldmodel.model.losses import auxiliary_losses, gaussian_nll, mse, state_loss
-from worldmodel.model.network import ModelConfig, WorldModel, ensemble, gru_step
+from worldmodel.model.network import ModelConfig, WorldModel, gru_step
 from worldmodel.model.uncertainty import epistemic
 
 D, A, C, B, T = 5, 3, 2, 4, 6

@@ -204,7 +204,7 @@ def test_committed_files_know_their_task(data: Path) -> None:
 def test_committed_quick_kinds_are_what_the_quick_collection_makes(robot: str) -> None:
     # A new user's `mopo collect --config configs/<robot>/collect.yaml` is the kind the quick thresholds record, so
     # its quick runs use them without a warning whatever rows its CPU gives.
-    from envs.collect.collection import CollectConfig
+    from envs.collection.collect import CollectConfig
     from worldmodel.base.config import load_config, to_dict
 
     collect = load_config(CollectConfig, CONFIGS / robot / "collect.yaml", [])

@@ -29,7 +29,7 @@ from worldmodel.base.config import flatten
 from worldmodel.data.dataset import TrajectoryDataset
 
 RUN_KEYS = ("seed", "out_dir", "overwrite", "device", "sim_threads", "torch_threads", "tensorboard")
-"""Keys of a collection config (``envs.collect.collection.CollectConfig``) that say where and how it ran, not what it collected:
+"""Keys of a collection config (``envs.collection.collect.CollectConfig``) that say where and how it ran, not what it collected:
 data of another seed or device is another sample of the same kind."""
 SIZE_TOLERANCE = 0.02
 """Largest relative difference in transitions between two datasets of one kind."""

@@ -2,10 +2,11 @@
 
 The paper's datasets (Sec. "Dataset") are the full training history of a PPO agent, from the first
 random policy to the last. :func:`collect` trains rsl-rl's ``OnPolicyRunner`` on the task's vectorized simulator
-(``task.make_vec_env``: :class:`~envs.sim.vec_env.GymVecEnv` for Ant, :class:`~envs.sim.batched_sim.BatchedVecEnv` for
-ANYmal) wrapped by :class:`~envs.collect.recording.RecordingVecEnv`, whose ``step`` hands each
-:class:`~envs.sim.vec_env.Transition` to a :class:`~envs.collect.recording.SegmentRecorder` (the dataset's segments, one
-transition per simulator step) and a :class:`~envs.collect.recording.BehaviourLog` (``behaviour.jsonl``).
+(:func:`~envs.sim.make.make_vec_env`: :class:`~envs.sim.vec_env.GymVecEnv` for Ant,
+:class:`~envs.sim.batched_sim.BatchedVecEnv` for ANYmal) wrapped by :class:`~envs.collection.recording.RecordingVecEnv`,
+whose ``step`` hands each :class:`~envs.sim.vec_env.Transition` to a :class:`~envs.collection.recording.SegmentRecorder`
+(the dataset's segments, one transition per simulator step) and a :class:`~envs.collection.recording.BehaviourLog`
+(``behaviour.jsonl``).
 
 Output folder ``out_dir``::
 
@@ -34,8 +35,8 @@ import torch
 from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 
-from envs.collect.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
-from envs.collect.recording import BehaviourLog, RecordingVecEnv, SegmentRecorder
+from envs.collection.ppo import ActorConfig, CriticConfig, PPOConfig, rsl_rl_console, runner_config
+from envs.collection.recording import BehaviourLog, RecordingVecEnv, SegmentRecorder
 from envs.sim.make import make_vec_env
 from envs.sim.vec_env import Transition
 from envs.tasks.task import Task, make_task, task_names
@@ -63,8 +64,8 @@ class CollectConfig:
     task: str = "ant"
     """Registered task name (``envs.task_names()``)."""
     num_envs: int = bounded(16, low=1)
-    """N, simulators stepped in parallel in one process (``task.make_vec_env``: a Python loop for Ant, a C loop on
-    ``sim_threads`` threads for ANYmal)."""
+    """N, simulators stepped in parallel in one process (:func:`~envs.sim.make.make_vec_env`: a Python loop for Ant, a C
+    loop on ``sim_threads`` threads for ANYmal)."""
     sim_threads: int = bounded(1, low=1)
     """Threads that step the simulators where the task's vectorized simulator supports it (ANYmal); >= 1."""
     iterations: int = bounded(100, low=1)

@@ -1,4 +1,4 @@
-"""Making and moving datasets: PPO collection (``collection``, PPO's config in ``ppo``), the recording wrapper
+"""Making and moving datasets: PPO collection (``collect``, PPO's config in ``ppo``), the recording wrapper
 (``recording``) and dataset import and export (``dataset_io``).
 
 May import :mod:`envs.tasks` and :mod:`envs.sim`.

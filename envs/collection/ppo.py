@@ -1,6 +1,6 @@
 """PPO settings shared by every rsl-rl run of the project, and the ``OnPolicyRunner`` train config built from them.
 
-``mopo collect`` (PPO in the simulator, :mod:`envs.collect.collection`) and ``mopo train-policy`` (PPO in imagination,
+``mopo collect`` (PPO in the simulator, :mod:`envs.collection.collect`) and ``mopo train-policy`` (PPO in imagination,
 :mod:`mopo.policy.train`) configure rsl-rl through the same dataclasses: :class:`PPOConfig` (the algorithm),
 :class:`ActorConfig` and :class:`CriticConfig` (the networks). :func:`runner_config` turns any run config with
 those fields (:class:`PPORunConfig`) into rsl-rl's train-config dict; the format is the one rsl-rl-lib 5.x

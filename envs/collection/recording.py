@@ -111,7 +111,7 @@ class SegmentRecorder:
 
 
 class RecordingVecEnv(VecEnvWrapper):
-    """Wraps the task's vectorized simulator (``task.make_vec_env``): every ``step``'s transition and its
+    """Wraps the task's vectorized simulator (:func:`~envs.sim.make.make_vec_env`): every ``step``'s transition and its
     ``extras["log"]`` also go to a recorder; each rollout end to a callback.
 
     ``on_rollout_end()`` is called after every ``rollout_steps`` steps, i.e. after each PPO rollout (the
