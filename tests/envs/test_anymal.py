@@ -119,7 +119,7 @@ def test_mjcf_matches_the_urdf(task: AnymalTask) -> None:
             actuator = model.actuator(joint.get("name"))
             np.testing.assert_allclose(actuator.forcerange, [-float(limit.get("effort")), float(limit.get("effort"))])
     assert model.opt.timestep == 0.005 and model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
-    assert "ANYbotics" in (ROOT / "envs" / "assets" / "anymal_d.xml").read_text()[:3000]
+    assert "ANYbotics" in (ROOT / "envs" / "tasks" / "assets" / "anymal_d.xml").read_text()[:3000]
 
 
 # ----------------------------------------------------------------------------------------------------------
