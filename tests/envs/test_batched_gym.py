@@ -67,5 +67,5 @@ def test_batched_gym_stepper_equals_gymnasium_per_env_exactly(name: str) -> None
 def test_ant_with_contact_forces_has_no_batched_gym_side() -> None:
     task = make_task("ant")
     assert not isinstance(task, BatchedGymTask)  # cfrc_ext needs mj_rnePostConstraint per env (envs/sim/batched_gym.py)
-    with pytest.raises(ValueError, match=r"'ant' is not an envs\.batched_gym\.BatchedGymTask"):
+    with pytest.raises(ValueError, match=r"'ant' is not an envs\.sim\.batched_gym\.BatchedGymTask"):
         BatchedGymStepper(task, NUM_ENVS)

@@ -136,7 +136,7 @@ def test_a_plugin_entry_point_must_name_a_task_of_that_name(tmp_path: Path, monk
     entry_points = {"plain": "mopo_wm_test_mixed:NotATask", "renamed": "mopo_wm_test_mixed:PendulumTask"}
     folder = write_plugin(tmp_path / "mixed", "mopo_wm_test_mixed", "mopo_wm_test_mixed", source, entry_points)
     monkeypatch.syspath_prepend(str(folder))
-    with pytest.raises(TaskPluginError, match=r"must name a subclass of envs\.task\.Task"):
+    with pytest.raises(TaskPluginError, match=r"must name a subclass of envs\.tasks\.task\.Task"):
         make_task("plain")
     with pytest.raises(TaskPluginError, match="name attribute is 'pendulum_plugin'; set name = 'renamed'"):
         make_task("renamed")
