@@ -157,7 +157,11 @@ class Task(ABC):
     def initial_context(
         self, num_envs: int, device: str | torch.device = "cpu", generator: torch.Generator | None = None
     ) -> Any:
-        """A fresh context for ``num_envs`` envs on ``device`` (random draws from ``generator``); None if unused."""
+        """A fresh context for ``num_envs`` envs on ``device`` (random draws from ``generator``); None if unused.
+
+        A context is a dataclass whose fields are tensors with N first (as ``envs.anymal.AnymalContext``): a
+        ``train-policy`` checkpoint carries it field by field (:meth:`mopo.imagination.ImaginationEnv.state_dict`).
+        """
         return None
 
     def reset_context(

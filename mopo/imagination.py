@@ -36,11 +36,16 @@ Task context (``Task.initial_context``): per-env quantities the reward and obser
 (ANYmal: command, previous action, feet air time), drawn from a generator seeded ``seed + CONTEXT_SEED_OFFSET``;
 a reset env's context starts from its history (``task.reset_context``). Ant has none (``context=None``).
 
+Checkpoints: :meth:`ImaginationEnv.state_dict` holds everything that moves as the envs run (states, rollout state,
+heads, start rows, step counters, episode sums, context, and the three generators), as tensors and plain data;
+``mopo train-policy`` stores it in every checkpoint, so that a resumed run's imagined episodes continue exactly.
+
 Host synchronisation: one device-to-host transfer per step, the indices of the envs that reset.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -77,6 +82,34 @@ LOG_PREFIX = "/imagination/"
 CONTEXT_SEED_OFFSET = 7919
 """The context's generator is seeded ``seed + CONTEXT_SEED_OFFSET`` so its draws (commands) are a stream apart from
 the head draws seeded ``seed``."""
+
+
+_MOVING = ("state", "head", "start_row", "episode_length_buf")
+"""The env's own tensors that change as it steps (:meth:`ImaginationEnv.state_dict`)."""
+_EPISODE_BOOK = ("steps", "raw_return", "penalty", "counts", "ended_length_sum")
+"""The tensors of :class:`~mopo.episodes.EpisodeBook` that change as episodes run."""
+
+
+def _context_tensors(context: Any, task: str) -> dict[str, Tensor] | None:
+    """A task context's tensors by field name (copies); None for a task without context."""
+    if context is None:
+        return None
+    if not dataclasses.is_dataclass(context):
+        raise TypeError(
+            f"task {task}: its context is a {type(context).__name__}, not a dataclass of tensors, so a checkpoint "
+            "cannot carry it; make Task.initial_context return a dataclass whose fields are tensors"
+        )
+    return {field.name: getattr(context, field.name).clone() for field in dataclasses.fields(context)}
+
+
+def _restored(current: Tensor, saved: Tensor, name: str) -> Tensor:
+    """``saved`` on ``current``'s device and dtype, after checking it has ``current``'s shape."""
+    if saved.shape != current.shape:
+        raise ValueError(
+            f"ImaginationEnv.load_state_dict: the saved {name} has shape {tuple(saved.shape)}, this env's is "
+            f"{tuple(current.shape)}; restore a state of an env with the same config, model and task"
+        )
+    return saved.to(current.device, current.dtype).clone()
 
 
 class ImaginationEnv(VecEnv):
@@ -345,6 +378,53 @@ class ImaginationEnv(VecEnv):
         self.starts.reseed(seed)
         self._generator.manual_seed(seed)
         self._context_generator.manual_seed(seed + CONTEXT_SEED_OFFSET)
+
+    # ------------------------------------------------------------------------------------------------------
+    # checkpoints
+    # ------------------------------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that moves while the N envs run, as tensors (copies) and plain data, so that a run restored
+        with :meth:`load_state_dict` steps on exactly as this one would: the states, the model's rollout state, the
+        drawn heads, start rows and step counters, the episodes' running sums and counts, the task context, and the
+        three generators (the NumPy start draws' as its bit generator's plain ``state`` dict; the heads' and the
+        context's torch generators as byte tensors). rsl-rl and ``torch.save`` take it as it is, and
+        :func:`~worldmodel.safe_load.load_weights_only` reads it back.
+
+        Raises:
+            TypeError: If the task's context is neither None nor a dataclass of tensors.
+        """
+        return {
+            **{name: getattr(self, name).clone() for name in _MOVING},
+            "rollout": {"hidden": self.rollout.hidden.clone(), "fed": self.rollout.fed.clone()},
+            "episodes": {name: getattr(self.episodes, name).clone() for name in _EPISODE_BOOK},
+            "context": _context_tensors(self.context, self.task.name),
+            "generators": {
+                "starts": self.starts.generator_state(),
+                "heads": self._generator.get_state(),
+                "context": self._context_generator.get_state(),
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continues from a :meth:`state_dict` of an env of the same config, model and task (its tensors may be
+        on another device).
+
+        Raises:
+            ValueError: If a saved tensor's shape is not this env's (the entry and both shapes named).
+        """
+        for name in _MOVING:
+            setattr(self, name, _restored(getattr(self, name), state[name], name))
+        for name in ("hidden", "fed"):
+            setattr(self.rollout, name, _restored(getattr(self.rollout, name), state["rollout"][name], name))
+        for name in _EPISODE_BOOK:
+            setattr(self.episodes, name, _restored(getattr(self.episodes, name), state["episodes"][name], name))
+        for name, value in (state["context"] or {}).items():
+            setattr(self.context, name, _restored(getattr(self.context, name), value, f"context.{name}"))
+        generators = state["generators"]
+        self.starts.set_generator_state(generators["starts"])
+        self._generator.set_state(generators["heads"].cpu())
+        self._context_generator.set_state(generators["context"].cpu())
 
     def sample_histories(self, count: int) -> Batch:
         """``count`` spans of ``history`` rows drawn uniformly from the start rows (normalized, on the device)."""

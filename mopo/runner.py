@@ -8,7 +8,8 @@ iteration (``done`` = iterations done, 1-based):
    losses), ``learning_rate`` (after the update's adaptation), ``action_std``, ``collection_time_s``,
    ``update_time_s`` and ``wall_time_s``; the row also goes to :attr:`RunnerHooks.progress`;
 2. every :attr:`RunnerHooks.eval_interval` iterations and after the last: :attr:`RunnerHooks.evaluate` (e.g. the
-   simulator evaluation), whose metrics are logged at the same step, then a checkpoint.
+   simulator evaluation), whose metrics are logged at the same step, then a checkpoint with
+   :attr:`RunnerHooks.resume_state` in its ``infos``.
 
 Where the hooks sit: rsl-rl 5.x's learn loop calls nothing of ours per iteration except the algorithm, whose class
 the train config names (``algorithm.class_name``). :class:`MopoPPO` therefore times the rollout (first ``act`` to
@@ -119,6 +120,9 @@ class RunnerHooks:
     """Where the runner checkpoint is written (atomically) after each evaluation point; None writes none."""
     checkpoint_infos: dict[str, Any] = field(default_factory=dict)
     """Extra ``infos`` of every checkpoint, beside ``completed_iterations``."""
+    resume_state: Callable[[], dict[str, Any]] | None = None
+    """What a checkpoint carries beside PPO's own state so that a resumed run continues exactly (the imagined envs,
+    the generators); called at every checkpoint, stored in its ``infos`` as ``resume``."""
     progress: Callable[[dict[str, Any]], None] | None = None
     """Called with ``iteration``, ``total`` and each logged row."""
 
@@ -296,6 +300,8 @@ class MopoRunner(OnPolicyRunner):
             self._summary = TrainingSummary(self.iterations_done, self._summary.last_iteration, metrics)
         if hooks.checkpoint is not None:
             infos = {"completed_iterations": self.iterations_done, **hooks.checkpoint_infos}
+            if hooks.resume_state is not None:
+                infos["resume"] = hooks.resume_state()
             atomic_write(hooks.checkpoint, lambda tmp: self.save(str(tmp), infos=infos))
 
     def _log(self, hooks: RunnerHooks, row: dict[str, float]) -> None:

@@ -8,6 +8,8 @@ a rejected step); :class:`StartSampler` draws the spans.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from worldmodel.data import Batch, WindowData
@@ -115,6 +117,14 @@ class StartSampler:
 
     def reseed(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+
+    def generator_state(self) -> dict[str, Any]:
+        """The NumPy generator's state as plain data (its bit generator's ``state`` dict: names and ints)."""
+        return self._rng.bit_generator.state
+
+    def set_generator_state(self, state: dict[str, Any]) -> None:
+        """Continues the draws from a :meth:`generator_state`."""
+        self._rng.bit_generator.state = state
 
     def sample(self, count: int) -> Batch:
         """``count`` spans drawn uniformly (normalized, on the windows' device), ``index`` = their start rows."""

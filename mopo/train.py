@@ -30,9 +30,15 @@ Output folder ``run_dir``::
 
 Resuming: a run folder with ``checkpoint.pt`` continues from it (``resume=true``, the default) after checking that
 the config (:class:`~mopo.mopo_config.MopoConfig`) agrees except for the keys in
-:data:`~mopo.mopo_config.RESUMABLE_CHANGES`; metric rows past the checkpoint are dropped.
-The imagined env restarts from fresh histories (drawn with ``seed + iterations done``), so a resumed run is
-reproducible but not bit-identical to an uninterrupted one.
+:data:`~mopo.mopo_config.RESUMABLE_CHANGES`; metric rows, candidates and simulator reports past the checkpoint are
+dropped. Every checkpoint carries, beside PPO's weights and optimizer, the imagined envs as they stood
+(:meth:`ImaginationEnv.state_dict`: states, rollout state, episodes, context, their generators) and the global
+generators (:func:`~worldmodel.io.global_generator_states`, which PPO's action noise and minibatch order draw from).
+Restored as the last step before training, they make a resumed run continue as the uninterrupted one would: the same
+weights, candidates, reports, metric rows and exports, bit for bit, on the same device and thread count. Only
+rsl-rl's own console and TensorBoard episode statistics (``rsl_rl/``) restart empty. A checkpoint of an earlier
+version (or of another device) has no such state: its imagined envs restart from fresh histories drawn with
+``seed + iterations done``, reproducible but not the uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -62,7 +68,14 @@ from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from worldmodel.checkpoint import LoadedWorldModel, load_world_model
 from worldmodel.config import changed_keys, to_dict, upgrade
 from worldmodel.errors import ConfigError
-from worldmodel.io import atomic_write_json, provenance, resolve_device, seed_everything
+from worldmodel.io import (
+    atomic_write_json,
+    global_generator_states,
+    provenance,
+    resolve_device,
+    restore_global_generator_states,
+    seed_everything,
+)
 from worldmodel.lock import FolderLock
 from worldmodel.metrics import MetricLogger, drop_rows_after
 from worldmodel.safe_load import load_weights_only
@@ -191,7 +204,7 @@ def _train_policy_locked(
     with _console(rsl_dir):
         train_cfg = runner_config(config, algorithm=MOPO_PPO)
         runner = MopoRunner(stats_env, train_cfg, log_dir=str(rsl_dir) if rsl_dir else None, device=str(device))
-    completed = _resume(runner, env, previous, config)
+    completed, saved_state = _resume(runner, env, previous, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
     drop_rows_after(run_dir / "metrics.jsonl", completed)
@@ -209,9 +222,13 @@ def _train_policy_locked(
             eval_interval=config.sim_eval_interval,
             checkpoint=checkpoint,
             checkpoint_infos={"mopo": saved},
+            resume_state=functools.partial(_resume_state, env),
             progress=progress,
         )
-        summary = runner.train(config.iterations, hooks, init_at_random_ep_len=config.init_at_random_ep_len)
+        if saved_state is not None:  # last: whatever was built since (evaluators, loggers) drew nothing from it
+            _continue_from(env, saved_state)
+        random_lengths = config.init_at_random_ep_len and saved_state is None  # the episodes' lengths were saved
+        summary = runner.train(config.iterations, hooks, init_at_random_ep_len=random_lengths)
     for closing in (evaluator, scorer):
         if closing is not None:
             closing.close()
@@ -267,15 +284,35 @@ def _read_checkpoint(checkpoint: Path, config: MopoConfig, device: torch.device)
     return previous
 
 
-def _resume(runner: MopoRunner, env: ImaginationEnv, previous: dict[str, Any] | None, config: MopoConfig) -> int:
-    """Restores ``previous`` (:func:`_read_checkpoint`) into ``runner`` and reseeds the imagined env; returns
-    iterations done (0 without a checkpoint)."""
+def _resume(
+    runner: MopoRunner, env: ImaginationEnv, previous: dict[str, Any] | None, config: MopoConfig
+) -> tuple[int, dict[str, Any] | None]:
+    """Restores ``previous`` (:func:`_read_checkpoint`) into ``runner``; returns iterations done (0 without a
+    checkpoint) and the run state to continue from (:func:`_resume_state`, restored by :func:`_continue_from`).
+
+    A checkpoint without that state (an earlier version's) or written on another device gives None, and the
+    imagined env restarts from fresh histories drawn with ``seed + iterations done`` (module docstring).
+    """
     if previous is None:
-        return 0
-    runner.resume(previous)
+        return 0, None
+    state = runner.resume(previous).get("resume")
+    if state is not None and state["device"] == str(env.device):
+        return runner.iterations_done, state
     env.reseed(config.seed + runner.iterations_done)
     env.reset()
-    return runner.iterations_done
+    return runner.iterations_done, None
+
+
+def _resume_state(env: ImaginationEnv) -> dict[str, Any]:
+    """What each checkpoint carries for an exact resume (module docstring): the imagined envs and every global
+    generator, as tensors and plain data."""
+    return {"device": str(env.device), "imagination": env.state_dict(), "generators": global_generator_states()}
+
+
+def _continue_from(env: ImaginationEnv, state: dict[str, Any]) -> None:
+    """Puts the imagined envs and the global generators back as :func:`_resume_state` recorded them."""
+    env.load_state_dict(state["imagination"])
+    restore_global_generator_states(state["generators"])
 
 
 def _evaluators(

@@ -146,6 +146,32 @@ def seed_everything(seed: int) -> torch.Generator:
     return torch.Generator().manual_seed(seed)
 
 
+def global_generator_states() -> dict[str, Any]:
+    """The states of the generators :func:`seed_everything` seeds, as tensors and plain data (a checkpoint can
+    carry them and :func:`~worldmodel.safe_load.load_weights_only` reads them back): Python's and NumPy's global
+    generators as lists of ints, torch's CPU generator and every CUDA one as byte tensors."""
+    version, internal, gauss_next = random.getstate()
+    _, keys, position, has_gauss, cached_gaussian = np.random.get_state()
+    return {
+        "python": {"version": version, "internal": list(internal), "gauss_next": gauss_next},
+        "numpy": {"keys": keys.tolist(), "position": position, "has_gauss": has_gauss, "cached": cached_gaussian},
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+    }
+
+
+def restore_global_generator_states(states: dict[str, Any]) -> None:
+    """Continues every global generator from :func:`global_generator_states` (the CUDA ones only where CUDA is
+    available); the tensors may have been loaded onto another device."""
+    python, numpy = states["python"], states["numpy"]
+    random.setstate((python["version"], tuple(python["internal"]), python["gauss_next"]))
+    keys = np.asarray(numpy["keys"], dtype=np.uint32)
+    np.random.set_state(("MT19937", keys, numpy["position"], numpy["has_gauss"], numpy["cached"]))
+    torch.set_rng_state(states["torch"].cpu())
+    if states["cuda"] is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([state.cpu() for state in states["cuda"]])
+
+
 def resolve_device(device: str) -> torch.device:
     """``"auto"`` picks CUDA where present, else CPU; anything else is checked to exist.
 

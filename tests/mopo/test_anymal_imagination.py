@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
 from mopo.sim_evaluator import SimEvalConfig, SimEvaluator
 from mopo.starts import start_rows
+from tests.mopo.test_imagination import assert_a_restored_env_steps_on_exactly
 from worldmodel.checkpoint import CHECKPOINT_FORMAT, LoadedWorldModel
 from worldmodel.config import to_dict
 from worldmodel.data import DataConfig, WindowData, split_segments
@@ -157,6 +159,15 @@ def test_reset_restarts_the_context_of_those_envs_only(anymal_world_model, anyma
                 rows_in_air += 1
             expected[env_index, foot] = rows_in_air * anymal_task.dt
     np.testing.assert_allclose(env.context.air_time[ids].numpy(), expected, atol=1e-6)
+
+
+def test_a_restored_state_carries_the_context_and_its_draws(
+    anymal_world_model, anymal_task, anymal_windows, tmp_path: Path
+) -> None:
+    """Commands, previous actions, air times and the context's generator come back with the state (the episodes are
+    shortened so that resets draw new commands during the check)."""
+    make = functools.partial(make_env, anymal_world_model, anymal_task, anymal_windows, episode_length=3)
+    assert_a_restored_env_steps_on_exactly(make, tmp_path / "state.pt")
 
 
 def test_a_model_without_contact_head_is_refused(anymal_world_model, anymal_task, anymal_windows) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,8 +19,9 @@ from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
 from mopo.imagination_factory import make_imagination_env
 from mopo.mopo_config import MopoConfig
-from worldmodel.config import from_dict, load_config, to_dict, upgrade
+from worldmodel.config import from_dict, load_config, replace, to_dict, upgrade
 from worldmodel.errors import ConfigError
+from worldmodel.safe_load import load_weights_only
 
 
 def random_actions(env: ImaginationEnv, seed: int = 0) -> torch.Tensor:
@@ -280,6 +283,41 @@ def test_same_seed_same_rollout(make_env) -> None:
         runs.append([env.step(random_actions(env, i))[1] for i in range(4)])
     for a, b in zip(*runs, strict=True):
         assert torch.equal(a, b)
+
+
+def assert_a_restored_env_steps_on_exactly(make: Callable[[], ImaginationEnv], path: Path) -> None:
+    """Steps an env past resets, saves its state_dict (weights-only readable), restores it into a fresh env of the
+    same config, and checks both step on bit for bit, episode bookkeeping included."""
+    original, restored = make(), make()
+    for i in range(5):  # past time-outs: resets have drawn starts, heads and context
+        original.step(random_actions(original, i))
+    torch.save(original.state_dict(), path)
+    restored.load_state_dict(load_weights_only(path, "imagination state", "ImaginationEnv.state_dict"))
+    for i in range(5, 12):
+        (obs_a, reward_a, done_a, extras_a), (obs_b, reward_b, done_b, extras_b) = (
+            env.step(random_actions(env, i)) for env in (original, restored)
+        )
+        assert torch.equal(obs_a["policy"], obs_b["policy"]) and torch.equal(reward_a, reward_b)
+        assert torch.equal(done_a, done_b) and torch.equal(original.start_row, restored.start_row)
+        assert extras_a["log"].keys() == extras_b["log"].keys()
+        for key, value in extras_a["log"].items():
+            assert torch.equal(value, extras_b["log"][key]), key
+    assert original.episode_summary() == restored.episode_summary()
+
+
+@pytest.mark.parametrize("feedback", ["mean", "per_head"])
+def test_a_restored_state_steps_on_exactly_as_the_original(make_env, world_model, feedback, tmp_path) -> None:
+    model = copy.deepcopy(world_model)
+    model.model.config = replace(model.model.config, feedback=feedback)  # per_head: E member streams
+    assert_a_restored_env_steps_on_exactly(
+        lambda: make_env(model=model, prediction="sample", episode_length=3, seed=3), tmp_path / "state.pt"
+    )
+
+
+def test_a_state_of_another_size_is_refused_naming_the_shapes(make_env) -> None:
+    saved = make_env(num_envs=4).state_dict()
+    with pytest.raises(ValueError, match=r"saved state has shape \(4, 105\), this env's is \(8, 105\)"):
+        make_env().load_state_dict(saved)
 
 
 def test_the_compiled_step_gives_the_eager_numbers(make_env) -> None:

@@ -27,12 +27,17 @@ def tiny_train_config(algorithm: str = MOPO_PPO) -> dict:
 
 
 class Recorder:
-    """The hooks' other ends: counts rollouts, records evaluations and progress."""
+    """The hooks' other ends: counts rollouts and checkpoints, records evaluations and progress."""
 
     def __init__(self) -> None:
         self.rollouts = 0
+        self.checkpoints = 0
         self.evaluations: list[int] = []
         self.progress: list[dict] = []
+
+    def resume_state(self) -> dict[str, int]:
+        self.checkpoints += 1
+        return {"checkpoints": self.checkpoints}
 
     def rollout_metrics(self) -> dict[str, float]:
         self.rollouts += 1
@@ -53,6 +58,7 @@ def train(runner: MopoRunner, total: int, folder: Path, recorder: Recorder) -> N
             eval_interval=2,
             checkpoint=folder / "checkpoint.pt",
             checkpoint_infos={"note": "tiny"},
+            resume_state=recorder.resume_state,
             progress=recorder.progress.append,
         )
         runner.train(total, hooks)
@@ -79,7 +85,7 @@ def test_hooks_fire_every_iteration_and_every_k(make_env, tmp_path: Path) -> Non
     assert [update["iteration"] for update in recorder.progress] == [1, 2, 2, 3, 4, 4, 5, 5]
     assert all(update["total"] == 5 for update in recorder.progress)
     infos = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["infos"]
-    assert infos == {"completed_iterations": 5, "note": "tiny"}
+    assert infos == {"completed_iterations": 5, "note": "tiny", "resume": {"checkpoints": 3}}  # taken at each one
 
 
 def test_resume_continues_the_count_and_rsl_rls_iteration_index(make_env, tmp_path: Path) -> None:
@@ -104,7 +110,8 @@ def test_rsl_rls_load_reads_the_file_weights_only(make_env, tmp_path: Path) -> N
     first = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
     train(first, 2, tmp_path, Recorder())
     fresh = MopoRunner(make_env(episode_length=12), tiny_train_config(), log_dir=None, device="cpu")
-    assert fresh.load(str(tmp_path / "checkpoint.pt")) == {"completed_iterations": 2, "note": "tiny"}
+    infos = fresh.load(str(tmp_path / "checkpoint.pt"))
+    assert infos == {"completed_iterations": 2, "note": "tiny", "resume": {"checkpoints": 1}}
     for name, tensor in first.alg.save()["actor_state_dict"].items():
         assert torch.equal(tensor, fresh.alg.save()["actor_state_dict"][name])
     saved = torch.load(tmp_path / "checkpoint.pt", weights_only=True)

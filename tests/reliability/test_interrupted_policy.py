@@ -1,12 +1,10 @@
 """A real ``mopo train-policy`` and a real ``mopo sweep`` killed with SIGKILL and rerun: nothing committed lost, every
-iteration logged once, finished cells not retrained, and the numbers of an uninterrupted run where the run promises
-them.
+iteration logged once, finished cells not retrained, and the numbers of an uninterrupted run.
 
-What a resume promises (mopo/train.py): a run killed before its first checkpoint restarts from scratch and ends bit
-equal to an uninterrupted run; a run resumed from a checkpoint at iteration k keeps everything up to k as the
-uninterrupted run wrote it, but its imagined env restarts from fresh histories (drawn with ``seed + k``), so from k on
-it equals a run stopped cleanly at k and resumed (reproducible), not the uninterrupted run (not bit-identical by
-design).
+What a resume promises (mopo/train.py): a run killed before its first checkpoint restarts from scratch; a run resumed
+from a checkpoint at iteration k keeps everything up to k as the uninterrupted run wrote it and, with the imagined
+envs and the generators the checkpoint carries, continues as the uninterrupted run did. Either way it ends bit equal
+to the uninterrupted run.
 """
 
 from __future__ import annotations
@@ -157,7 +155,7 @@ def test_train_policy_killed_before_its_first_checkpoint_restarts_to_the_same_nu
         assert_same_state(uninterrupted / name, run_dir / name)
 
 
-def test_train_policy_killed_after_a_checkpoint_keeps_it_and_resumes_reproducibly(
+def test_train_policy_killed_after_a_checkpoint_keeps_it_and_ends_as_an_uninterrupted_run(
     wm_run: Path, uninterrupted: Path, tmp_path: Path
 ) -> None:
     run_dir, log = tmp_path / "run", tmp_path / "log.txt"
@@ -178,16 +176,11 @@ def test_train_policy_killed_after_a_checkpoint_keeps_it_and_resumes_reproducibl
     assert reports == ["iteration_000002.json", "iteration_000004.json"]
     assert not list(run_dir.glob(".*.tmp"))
     assert (run_dir / candidate).read_bytes() == committed  # kept, not redone
-    assert_same_state(uninterrupted / candidate, run_dir / candidate)
-    rows_to_checkpoint = [row for row in numbers(run_dir) if row["step"] <= INTERVAL]
-    assert rows_to_checkpoint == [row for row in numbers(uninterrupted) if row["step"] <= INTERVAL]
-
-    # Past the checkpoint: the numbers of a run stopped cleanly at the checkpoint and resumed.
-    reference = tmp_path / "reference"
-    train_policy(load_config(MopoConfig, None, policy_overrides(wm_run, reference, f"iterations={INTERVAL}")))
-    train_policy(load_config(MopoConfig, None, policy_overrides(wm_run, reference)))
-    assert numbers(run_dir) == numbers(reference)
-    assert_same_state(reference / "checkpoint.pt", run_dir / "checkpoint.pt")
+    # Past the checkpoint too: the imagined envs and the generators came back with it.
+    assert numbers(run_dir) == numbers(uninterrupted)
+    assert_same_state(uninterrupted / "checkpoint.pt", run_dir / "checkpoint.pt")
+    for name in ("candidates/iteration_000002.pt", "candidates/iteration_000004.pt"):
+        assert_same_state(uninterrupted / name, run_dir / name)
 
 
 SWEEP_LAMBDAS = (0.0, 2.0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import random
 import resource
 import shutil
 import signal
@@ -14,10 +15,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
-from worldmodel.io import atomic_torch_save, atomic_write, atomic_write_text
+from worldmodel.io import (
+    atomic_torch_save,
+    atomic_write,
+    atomic_write_text,
+    global_generator_states,
+    restore_global_generator_states,
+    seed_everything,
+)
+from worldmodel.safe_load import load_weights_only
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -138,3 +148,18 @@ def test_a_lock_taken_over_from_a_dead_writer_removes_its_half_written_temporari
     with FolderLock(run, "train-policy") as lock:
         assert lock.stale_pid is None
     assert again.exists()
+
+
+def draws() -> tuple[float, float, float, float]:
+    """One draw from each generator seed_everything seeds (a Gaussian too: NumPy caches its second one)."""
+    return random.random(), float(np.random.rand()), float(np.random.randn()), float(torch.rand(()))
+
+
+def test_the_global_generators_continue_from_a_weights_only_file(tmp_path: Path) -> None:
+    seed_everything(3)
+    draws()
+    atomic_torch_save(tmp_path / "states.pt", global_generator_states())
+    expected = [draws() for _ in range(3)]
+    seed_everything(4)  # elsewhere, as a resumed process would be
+    restore_global_generator_states(load_weights_only(tmp_path / "states.pt", "generator states", "test"))
+    assert [draws() for _ in range(3)] == expected
