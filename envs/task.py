@@ -1,7 +1,7 @@
 """The ``Task`` abstraction: one robot task, its state layout, reward, termination and simulator access.
 
 A task is the single home of everything that must agree between the simulator and the imagination
-(shared/DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
+(DESIGN.md): the state layout as named slices, the batched torch reward and termination, the
 policy observation built from a state, and how to put a simulator into a state taken from data. Adding a
 new MuJoCo task is one module with a :class:`Task` subclass, declared by name in the entry-point group
 ``mopo_wm.tasks`` of any installed distribution (this project's built-in tasks are declared the same way)::
@@ -190,6 +190,27 @@ class Task(ABC):
     ) -> None:
         """Moves ``context`` on by one step in place, after the reward: ``action`` (N, A), ``contacts`` (N, C)."""
         return None
+
+    def resample_drawn_context(
+        self, context: Any, mask: torch.Tensor, generator: torch.Generator | None = None
+    ) -> None:
+        """Draws the ``drawn_context`` afresh (ANYmal: a new command and its full resampling time) for the envs where
+        ``mask`` (N,) bool is set, in place, without a host synchronisation; the imagination's command resampling
+        (``mopo/imagination_events.py``). Only tasks with a ``drawn_context`` implement it.
+
+        Raises:
+            NotImplementedError: For a task that draws no context.
+        """
+        raise NotImplementedError(f"task {self.name!r} draws no context to resample")
+
+    push_dims: tuple[int, ...] = ()
+    """State dims that a push perturbs by a velocity offset (ANYmal: the base's planar velocity,
+    ``mopo/imagination_events.py``); empty when the task defines no push."""
+
+    def observation_noise(self, device: str | torch.device = "cpu") -> torch.Tensor:
+        """Half-width of the uniform noise on each policy-observation dim that the task's own training adds
+        (ANYmal: Isaac Lab's); (O,) float32, zeros when it adds none (the default)."""
+        return torch.zeros(self.observation_dim, device=device)
 
     def action_bounds(self, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
         """The action box (low, high), each (A,) float32, read from the simulator's action space."""

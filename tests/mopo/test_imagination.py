@@ -17,10 +17,12 @@ from envs.collect import CollectConfig, runner_config
 from mopo.episodes import END_CAUSES
 from mopo.imagination import ImaginationEnv
 from mopo.imagination_config import ImaginationConfig
+from mopo.imagination_events import EventsConfig
 from mopo.imagination_factory import make_imagination_env
 from mopo.mopo_config import MopoConfig
 from worldmodel.config import from_dict, load_config, replace, to_dict, upgrade
 from worldmodel.errors import ConfigError
+from worldmodel.reference import measure_reference
 from worldmodel.safe_load import load_weights_only
 
 
@@ -61,7 +63,7 @@ def test_shapes_dtypes_and_describe(make_env) -> None:
     info = env.describe()
     assert info["penalty_lambda"] == 1.0 and info["uncertainty"] == "disagreement"
     # a random-weight model records no threshold or validation metrics: u_ref is measured on its windows
-    assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured"
+    assert info["penalty"]["mode"] == "normalized" and info["penalty"]["u_ref_source"]["source"] == "measured_at_load"
     assert info["penalty"]["u_ref"] > 0 and "z-units^2" in info["penalty"]["units"]
     assert info["imagination"]["episode_length"] == 20 and env.cfg == info
     with pytest.raises(ValueError, match=r"actions must have shape \(8, 8\)"):
@@ -363,11 +365,11 @@ def test_the_penalty_is_bounded_at_max_penalty_ratio_u_ref(make_env) -> None:
     assert penalty.clipped(u).tolist() == [False, False, False, True] and penalty.max_penalty == pytest.approx(200.0)
 
 
-def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model) -> None:
+def test_exploding_predictions_give_ppo_bounded_rewards(make_env, world_model, train_windows) -> None:
     """Members 1 and 2 predict 1e6 times their residual: finite, far out of the data; member 0 stays sane."""
     honest_u_ref = make_env().penalty.reference.value
     exploding = copy.deepcopy(world_model)
-    exploding.resolved_schedule = {"mode": "adaptive", "threshold": honest_u_ref}  # u_ref of the sane model
+    exploding.reference = measure_reference(world_model.model, train_windows, 2)  # stored as training ends: sane
     with torch.no_grad():
         exploding.model.head[-1].weight[1:].mul_(1e6)
     env = make_env(model=exploding, penalty_lambda=2.0)
@@ -397,3 +399,10 @@ def test_the_old_horizon_key_is_refused_with_the_new_name_and_saved_configs_upgr
     current = to_dict(MopoConfig(imagination=ImaginationConfig(episode_length=12)))
     renamed = {("horizon" if key == "episode_length" else key): value for key, value in current["imagination"].items()}
     assert "horizon" in renamed and upgrade(MopoConfig, {**current, "imagination": renamed}) == current
+
+
+def test_events_a_task_cannot_have_are_refused(make_env) -> None:
+    with pytest.raises(ConfigError, match="command_resampling_steps: task 'ant' draws no command"):
+        make_env(events=EventsConfig(command_resampling_steps=[100, 120]))
+    with pytest.raises(ConfigError, match="push_interval_steps: task 'ant' defines no push"):
+        make_env(events=EventsConfig(push_interval_steps=[48, 96]))

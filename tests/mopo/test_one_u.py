@@ -22,7 +22,7 @@ from mopo.starts import start_rows
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.errors import ConfigError
 from worldmodel.model import WorldModel
-from worldmodel.reference import measure_batch_uncertainty, reference_uncertainty
+from worldmodel.reference import DEFINITION, measure_reference, reference_uncertainty
 from worldmodel.rollout import autoregressive_rollout
 from worldmodel.uncertainty import epistemic
 
@@ -32,11 +32,13 @@ NUM_ENVS = 8
 
 def small_step_model(world_model: LoadedWorldModel, **changes: object) -> LoadedWorldModel:
     """A random-weight model of the given architecture whose residuals are scaled by 0.1, so that 6 imagined steps
-    stay near the real start states (no task terminations) while the members still disagree."""
+    stay near the real start states (no task terminations) while the members still disagree; the data's constant dims
+    (Ant-v5's 24 always-zero contact forces) held, as the trainer holds them."""
     torch.manual_seed(0)
     meta = world_model.meta
     config = dataclasses.replace(world_model.model.config, **changes)
     model = WorldModel(config, meta.state_dim, meta.action_dim, meta.contact_dim, meta.has_termination).eval()
+    model.fix_dims(world_model.normalizer.constant_state_dims)
     with torch.no_grad():
         model.head[-1].weight.mul_(0.1)
     loaded = copy.copy(world_model)
@@ -63,7 +65,7 @@ def trainer_u(loaded: LoadedWorldModel, spans, actions: torch.Tensor, history: i
         loaded.normalizer.normalize_actions(actions),
         history,
         STEPS,
-        on_step=lambda step, prediction, row: per_window.append(epistemic(prediction)),
+        on_step=lambda step, prediction, row: per_window.append(epistemic(prediction, loaded.model.uncertainty_dims)),
         record_uncertainty=True,
     )
     return torch.stack(per_window), torch.tensor(stats.batch_uncertainty)
@@ -98,6 +100,7 @@ def imagined_u(loaded: LoadedWorldModel, task, train_windows, spans, actions: to
         ({"feedback": "per_head"}, "mean", "member_streams"),
         ({"backbone": "independent"}, "random_head", "member_streams"),
         ({"feedback": "mean"}, "mean", "one_stream"),
+        ({"feedback": "per_head", "uncertainty_dims": "informative"}, "random_head", "member_streams"),
     ],
 )
 def test_imagined_u_is_the_trainers_u(world_model, task, train_windows, changes, prediction, rollout_state) -> None:
@@ -115,6 +118,21 @@ def test_imagined_u_is_the_trainers_u(world_model, task, train_windows, changes,
     assert (got[1:] > 0).all()
 
 
+def test_informative_u_leaves_the_always_zero_dims_out(world_model, task, train_windows) -> None:
+    # Ant-v5's 105 dims hold contact forces that are always zero (24 in the quick data; more in this tiny one): held
+    # constant, the members agree on them exactly, so u over all D dims is u over the I others times I / D, the
+    # same curve on another scale.
+    held, dims = len(world_model.normalizer.constant_state_dims), world_model.meta.state_dim
+    assert held >= 24 and dims == 105
+    spans, actions = same_inputs(train_windows, task)
+    everything, _ = trainer_u(small_step_model(world_model), spans, actions, train_windows.history)
+    informative, _ = trainer_u(
+        small_step_model(world_model, uncertainty_dims="informative"), spans, actions, train_windows.history
+    )
+    torch.testing.assert_close(informative * (dims - held) / dims, everything)
+    assert (informative[1:] > everything[1:]).all()
+
+
 def test_per_head_u_is_not_the_shared_input_u(world_model, task, train_windows) -> None:
     """The test above can fail: feeding one state to all heads (the old imagination) gives another u."""
     spans, actions = same_inputs(train_windows, task)
@@ -124,30 +142,30 @@ def test_per_head_u_is_not_the_shared_input_u(world_model, task, train_windows) 
     assert not torch.allclose(streams[-1], shared[-1], rtol=1e-2)
 
 
-def test_reference_from_calibrated_threshold_then_validation_then_measured(world_model, train_windows, tmp_path):
+def test_reference_is_one_definition_for_every_source(world_model, train_windows, tmp_path):
+    """u_ref is the final model's mean u at the step over training windows: a checkpoint's stored record is read,
+    else it is measured on the training windows; a calibrated threshold T or validation metrics never enter it."""
     loaded = copy.copy(world_model)
     loaded.path = tmp_path / "checkpoint.pt"
-    loaded.path.write_bytes(b"")  # only its folder is read here
-    rows = [
-        {"step": 5, "world_model/val_epistemic/step_02": 0.5},
-        {"step": 10, "world_model/val_epistemic/step_02": 0.04, "world_model/val_epistemic/step_04": 0.09},
-        {"step": 11, "world_model/loss_state": 1.0},
-    ]
+    loaded.path.write_bytes(b"")  # only its folder would be read: metrics.jsonl must not be
+    rows = [{"step": 10, "world_model/val_epistemic/step_02": 0.04}]
     (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
-    validation = reference_uncertainty(loaded, "disagreement", 2)
-    assert (validation.value, validation.source, validation.forecast_step) == (0.04, "validation_metrics", 2)
-    assert reference_uncertainty(loaded, "disagreement", 4).value == 0.09
-
     loaded.resolved_schedule = {"mode": "adaptive", "threshold": 0.03, "threshold_file": "t.yaml", "anchor": 4}
-    calibrated = reference_uncertainty(loaded, "disagreement", 2)
-    assert (calibrated.value, calibrated.source, calibrated.forecast_step) == (0.03, "calibrated_threshold", 4)
-    assert "anchor@4 of t.yaml" in calibrated.detail
+    record = measure_reference(world_model.model, train_windows)
+    for estimator in ("disagreement", "max_std"):
+        measured = reference_uncertainty(loaded, estimator, 2, train_windows)
+        assert measured.source == "measured_at_load" and measured.split == "train" and measured.forecast_step == 2
+        assert measured.value == record["values"][estimator][1] and measured.definition == DEFINITION
+    assert reference_uncertainty(loaded, "disagreement", 4, train_windows).value == record["values"]["disagreement"][3]
 
-    measured = reference_uncertainty(world_model, "max_std", 2, train_windows)  # max_std: never recorded
-    assert measured.source == "measured" and measured.estimator == "max_std" and "z-units" in measured.units
-    assert measured.value == measure_batch_uncertainty(world_model.model, train_windows, 2, "max_std")
+    loaded.reference = {**record, "values": {"disagreement": [0.5, 0.25], "max_std": [0.7, 0.6]}}
+    stored = reference_uncertainty(loaded, "max_std", 2)  # stored: no windows needed
+    assert (stored.value, stored.source) == (0.6, "checkpoint") and "z-units" in stored.units
+    assert reference_uncertainty(loaded, "disagreement", 4, train_windows).source == "measured_at_load"  # not stored
     with pytest.raises(ConfigError, match="penalty=raw"):
-        reference_uncertainty(world_model, "disagreement", 2)  # nothing recorded, no windows
+        reference_uncertainty(world_model, "disagreement", 2)  # nothing stored, no windows
+    with pytest.raises(ConfigError, match="reference_step"):
+        reference_uncertainty(world_model, "disagreement", train_windows.forecast + 1, train_windows)
 
 
 def test_max_std_is_normalized_by_a_max_std_reference(make_env) -> None:
