@@ -39,8 +39,10 @@ Task context (``Task.initial_context``): per-env quantities the reward and obser
 a reset env's context starts from its history (``task.reset_context``). Ant has none (``context=None``).
 
 Checkpoints: :meth:`ImaginationEnv.state_dict` holds everything that moves as the envs run (states, rollout state,
-heads, start rows, step counters, episode sums, context, and the three generators), as tensors and plain data;
-``mopo train-policy`` stores it in every checkpoint, so that a resumed run's imagined episodes continue exactly.
+heads, start rows, step counters, episode sums, context, the events' countdowns, the last observation handed out
+(with its drawn noise), and the four generators: the starts', the heads', the context's and the events'), as tensors
+and plain data; ``mopo train-policy`` stores it in every checkpoint, so that a resumed run's imagined episodes
+continue exactly.
 
 Host synchronisation: one device-to-host transfer per step, the indices of the envs that reset.
 """
@@ -180,6 +182,8 @@ class ImaginationEnv(VecEnv):
         self._context_generator = torch.Generator(device=self.device).manual_seed(config.seed + CONTEXT_SEED_OFFSET)
         self.rollout = ModelRolloutState(self.model, self.num_envs, self.device, config.compile_step)
         self.events = ImaginationEvents(config.events, task, self.num_envs, self.normalizer, self.device, config.seed)
+        self._observation: Tensor | None = None  # the last one handed out (a checkpoint carries it)
+        self._pending_observation: Tensor | None = None  # a restored one, for the next get_observations()
         self.cfg = self.describe()
 
         n = self.num_envs
@@ -203,8 +207,14 @@ class ImaginationEnv(VecEnv):
 
     def get_observations(self) -> TensorDict:
         """``{"policy": task.policy_observation(state, context=context)}``, (N, O), with the training events'
-        observation noise when it is on."""
-        observation = self.events.observe(self.task.policy_observation(self.state, context=self.context))
+        observation noise when it is on (a fresh draw per call). Right after :meth:`load_state_dict`, and before any
+        step or reset, it is the observation the saved env last handed out, noise included, with nothing drawn: what
+        a resumed rsl-rl runner asks for first is what the uninterrupted one was about to act on."""
+        if self._pending_observation is not None:
+            observation, self._pending_observation = self._pending_observation, None
+        else:
+            observation = self.events.observe(self.task.policy_observation(self.state, context=self.context))
+        self._observation = observation
         return TensorDict({"policy": observation}, batch_size=[self.num_envs])
 
     @torch.no_grad()
@@ -236,6 +246,7 @@ class ImaginationEnv(VecEnv):
         Raises:
             ValueError: If ``actions`` is not (N, A).
         """
+        self._pending_observation = None
         state, action = self.state, self._clip(actions)
         prediction, hidden = self._predict(state, action)
         guarded = self._guard(state, prediction)
@@ -375,6 +386,7 @@ class ImaginationEnv(VecEnv):
         Raises:
             ValueError: If ``histories`` does not match ``env_ids`` and ``config.history``.
         """
+        self._pending_observation = None
         if env_ids is None:
             env_ids = torch.arange(self.num_envs, device=self.device)
         env_ids = env_ids.to(self.device, torch.long).reshape(-1)
@@ -397,9 +409,11 @@ class ImaginationEnv(VecEnv):
     def state_dict(self) -> dict[str, Any]:
         """Everything that moves while the N envs run, as tensors (copies) and plain data, so that a run restored
         with :meth:`load_state_dict` steps on exactly as this one would: the states, the model's rollout state, the
-        drawn heads, start rows and step counters, the episodes' running sums and counts, the task context, and the
-        three generators (the NumPy start draws' as its bit generator's plain ``state`` dict; the heads' and the
-        context's torch generators as byte tensors). rsl-rl and ``torch.save`` take it as it is, and
+        drawn heads, start rows and step counters, the episodes' running sums and counts, the task context, the
+        training events' countdowns and generator (:meth:`~mopo.imagination_events.ImaginationEvents.state_dict`),
+        the last observation handed out (its noise is drawn, so it is not recomputed; None before the first), and
+        the three generators (the NumPy start draws' as its bit generator's plain ``state`` dict; the heads' and
+        the context's torch generators as byte tensors). rsl-rl and ``torch.save`` take it as it is, and
         :func:`~worldmodel.safe_load.load_weights_only` reads it back.
 
         Raises:
@@ -410,6 +424,8 @@ class ImaginationEnv(VecEnv):
             "rollout": {"hidden": self.rollout.hidden.clone(), "fed": self.rollout.fed.clone()},
             "episodes": {name: getattr(self.episodes, name).clone() for name in _EPISODE_BOOK},
             "context": _context_tensors(self.context, self.task.name),
+            "events": self.events.state_dict(),
+            "observation": None if self._observation is None else self._observation.clone(),
             "generators": {
                 "starts": self.starts.generator_state(),
                 "heads": self._generator.get_state(),
@@ -432,6 +448,12 @@ class ImaginationEnv(VecEnv):
             setattr(self.episodes, name, _restored(getattr(self.episodes, name), state["episodes"][name], name))
         for name, value in (state["context"] or {}).items():
             setattr(self.context, name, _restored(getattr(self.context, name), value, f"context.{name}"))
+        self.events.load_state_dict(state["events"])
+        observation = state["observation"]
+        if observation is not None:
+            shape = (self.num_envs, self.task.observation_dim)
+            self._pending_observation = _restored(torch.empty(shape, device=self.device), observation, "observation")
+            self._observation = self._pending_observation
         generators = state["generators"]
         self.starts.set_generator_state(generators["starts"])
         self._generator.set_state(generators["heads"].cpu())

@@ -17,7 +17,8 @@ All three are training events: every evaluation (:mod:`mopo.dynamics`, :mod:`mop
 undisturbed, as the simulator's evaluation runs MuJoCo (:func:`mopo.imagination_config.without_events`). Each is
 off by default; with all off nothing is drawn, so the imagination's other random streams are unchanged. Draws come
 from their own generator (seeded ``seed + EVENTS_SEED_OFFSET``), and each step is batched over all N envs with no
-host synchronisation.
+host synchronisation. A ``train-policy`` checkpoint carries the countdowns and that generator
+(:meth:`ImaginationEvents.state_dict`, inside :meth:`mopo.imagination.ImaginationEnv.state_dict`).
 """
 
 from __future__ import annotations
@@ -146,6 +147,33 @@ class ImaginationEvents:
             return observation
         draw = torch.rand(observation.shape, device=observation.device, generator=self._generator)
         return observation + (2 * draw - 1) * self._noise
+
+    def state_dict(self) -> dict[str, Tensor]:
+        """What moves as the events run, for a checkpoint (:meth:`mopo.imagination.ImaginationEnv.state_dict`): the
+        per-env countdowns (copies) and the generator's state (a byte tensor). With every event off nothing moves,
+        and the state is the untouched countdowns and generator."""
+        return {
+            "command_left": self._command_left.clone(),
+            "push_left": self._push_left.clone(),
+            "generator": self._generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        """Continues from a :meth:`state_dict` of events of the same config and N (its tensors may be on another
+        device).
+
+        Raises:
+            ValueError: If a saved countdown's shape is not this one's.
+        """
+        for name in ("command_left", "push_left"):
+            current, saved = getattr(self, f"_{name}"), state[name]
+            if saved.shape != current.shape:
+                raise ValueError(
+                    f"ImaginationEvents.load_state_dict: the saved {name} has shape {tuple(saved.shape)}, these "
+                    f"events' is {tuple(current.shape)}; restore a state of events with the same N"
+                )
+            current.copy_(saved.to(current.device, current.dtype))
+        self._generator.set_state(state["generator"].cpu())
 
     def describe(self) -> dict[str, object]:
         """What the events are, for every artifact (plain data)."""

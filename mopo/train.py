@@ -32,8 +32,9 @@ Resuming: a run folder with ``checkpoint.pt`` continues from it (``resume=true``
 the config (:class:`~mopo.mopo_config.MopoConfig`) agrees except for the keys in
 :data:`~mopo.mopo_config.RESUMABLE_CHANGES`; metric rows, candidates and simulator reports past the checkpoint are
 dropped. Every checkpoint carries, beside PPO's weights and optimizer, the imagined envs as they stood
-(:meth:`ImaginationEnv.state_dict`: states, rollout state, episodes, context, their generators) and the global
-generators (:func:`~worldmodel.io.global_generator_states`, which PPO's action noise and minibatch order draw from).
+(:meth:`ImaginationEnv.state_dict`: states, rollout state, episodes, context, the training events' countdowns, the
+last observation handed out, their generators) and the global generators
+(:func:`~worldmodel.io.global_generator_states`, which PPO's action noise and minibatch order draw from).
 Restored as the last step before training, they make a resumed run continue as the uninterrupted one would: the same
 weights, candidates, reports, metric rows and exports, bit for bit, on the same device and thread count. Only
 rsl-rl's own console and TensorBoard episode statistics (``rsl_rl/``) restart empty. A checkpoint of an earlier

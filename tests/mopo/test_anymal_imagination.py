@@ -304,6 +304,32 @@ def test_observation_noise_changes_only_the_observation_within_the_task_widths(
     torch.testing.assert_close(noise[:, widths == 0], torch.zeros_like(noise[:, widths == 0]))
 
 
+def test_a_restored_state_carries_the_events_countdowns_and_draws(
+    anymal_world_model, anymal_task, anymal_windows, tmp_path: Path
+) -> None:
+    """The reference's events (configs/anymal/mopo_imagination_reference.yaml) at a tiny scale, with member streams
+    for the pushes: command resampling, pushes and observation noise all fire between the save and the end of the
+    check, and both envs run on alike; the countdowns and the events' generator are part of the state."""
+    events = dict(command_resampling_steps=[1, 3], push_interval_steps=[1, 2], push_velocity=0.5, observation_noise=1.0)
+    make = functools.partial(
+        make_env,
+        _per_head(anymal_world_model),
+        anymal_task,
+        anymal_windows,
+        episode_length=4,
+        seed=5,
+        events=EventsConfig(**events),
+    )
+    assert_a_restored_env_steps_on_exactly(make, tmp_path / "state.pt")
+    env, fresh = make(), make()
+    for _ in range(3):
+        env.step(torch.zeros(env.num_envs, env.num_actions))
+    moved, initial = env.state_dict()["events"], fresh.state_dict()["events"]
+    assert set(moved) == {"command_left", "push_left", "generator"}
+    assert not torch.equal(moved["generator"], initial["generator"])
+    assert not torch.equal(moved["command_left"], initial["command_left"])
+
+
 def test_evaluations_run_the_model_without_training_events(anymal_world_model, anymal_task, anymal_windows) -> None:
     events = EventsConfig(command_resampling_steps=[1, 2], push_interval_steps=[1, 1], observation_noise=1.0)
     config = ImaginationConfig(num_envs=4, history=HISTORY, device="cpu", events=events)

@@ -289,12 +289,15 @@ def test_same_seed_same_rollout(make_env) -> None:
 
 def assert_a_restored_env_steps_on_exactly(make: Callable[[], ImaginationEnv], path: Path) -> None:
     """Steps an env past resets, saves its state_dict (weights-only readable), restores it into a fresh env of the
-    same config, and checks both step on bit for bit, episode bookkeeping included."""
+    same config, and checks both step on bit for bit, episode bookkeeping included. As rsl-rl's runner does, the
+    original acts on its last step's observation and the restored one on its first ``get_observations()``, which
+    must be that observation (with the events' observation noise, a fresh call would draw new noise)."""
     original, restored = make(), make()
     for i in range(5):  # past time-outs: resets have drawn starts, heads and context
-        original.step(random_actions(original, i))
+        last, _, _, _ = original.step(random_actions(original, i))
     torch.save(original.state_dict(), path)
     restored.load_state_dict(load_weights_only(path, "imagination state", "ImaginationEnv.state_dict"))
+    assert torch.equal(restored.get_observations()["policy"], last["policy"])
     for i in range(5, 12):
         (obs_a, reward_a, done_a, extras_a), (obs_b, reward_b, done_b, extras_b) = (
             env.step(random_actions(env, i)) for env in (original, restored)

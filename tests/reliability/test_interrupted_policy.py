@@ -10,6 +10,7 @@ to the uninterrupted run.
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -181,6 +182,53 @@ def test_train_policy_killed_after_a_checkpoint_keeps_it_and_ends_as_an_uninterr
     assert_same_state(uninterrupted / "checkpoint.pt", run_dir / "checkpoint.pt")
     for name in ("candidates/iteration_000002.pt", "candidates/iteration_000004.pt"):
         assert_same_state(uninterrupted / name, run_dir / name)
+
+
+EVENTS = [  # the reference's training events (configs/anymal/mopo_imagination_reference.yaml), at the tiny scale
+    "imagination.events.command_resampling_steps=[3,5]",
+    "imagination.events.push_interval_steps=[2,4]",
+    "imagination.events.push_velocity=0.5",
+    "imagination.events.observation_noise=1.0",
+]
+
+
+@pytest.fixture(scope="module")
+def anymal_wm_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny world model on a tiny real ANYmal-D collection (commands to resample, push dims, observation noise)."""
+    config = CollectConfig(
+        task="anymal", num_envs=4, iterations=2, num_steps_per_env=64, max_segment_length=48, tensorboard=False
+    )
+    data = collect(config, tmp_path_factory.mktemp("anymal_collect"))["dataset"]
+    run_dir = tmp_path_factory.mktemp("anymal_wm")
+    Trainer(load_config(TrainConfig, None, [f"data.path={data}", f"run_dir={run_dir}", *TINY_WM])).fit()
+    return run_dir
+
+
+def test_train_policy_with_imagination_events_killed_after_a_checkpoint_ends_as_an_uninterrupted_run(
+    anymal_wm_run: Path, tmp_path: Path
+) -> None:
+    """With commands resampled, pushes and observation noise on, the events' countdowns, their generator and the
+    last (noisy) observation come back with the checkpoint: the resumed run ends bit equal to the uninterrupted."""
+    straight = tmp_path / "straight" / "run"
+    train_policy(load_config(MopoConfig, None, policy_overrides(anymal_wm_run, straight, *EVENTS)))
+    saved = torch.load(straight / "checkpoint.pt", weights_only=True)["infos"]["resume"]["imagination"]
+    assert saved["events"]["command_left"].min() >= 1 and saved["observation"] is not None
+    assert (
+        json.loads((straight / "run.json").read_text())["config"]["imagination"]["events"]["observation_noise"] == 1.0
+    )
+
+    run_dir, log = tmp_path / "run", tmp_path / "log.txt"
+    process = start("train-policy", policy_overrides(anymal_wm_run, run_dir, *EVENTS), log)
+    kill_when(process, lambda: (run_dir / "checkpoint.pt").exists(), "checkpoint", log)
+    done = torch.load(run_dir / "checkpoint.pt", weights_only=True)["infos"]["completed_iterations"]
+    assert done == INTERVAL, f"killed too late: the checkpoint holds {done} iterations, not {INTERVAL}"
+
+    assert main(["train-policy", *policy_overrides(anymal_wm_run, run_dir, *EVENTS)]) == 0
+    assert_complete(run_dir)
+    assert numbers(run_dir) == numbers(straight)
+    assert_same_state(straight / "checkpoint.pt", run_dir / "checkpoint.pt")
+    for name in ("candidates/iteration_000002.pt", "candidates/iteration_000004.pt"):
+        assert_same_state(straight / name, run_dir / name)
 
 
 SWEEP_LAMBDAS = (0.0, 2.0)
