@@ -135,10 +135,10 @@ def compare_cells(
     progress: ProgressCallback | None = None,
     engine: CellsConfig | None = None,
 ) -> dict[str, Any]:
-    """Runs the given cells (the first variant is the reference; every variant needs each seed of the reference)
-    on ``engine``'s backend (None: local) and writes compare.md, compare.csv, compare.json and the figures into
-    ``out``. ``out`` is locked while the cells run and the outputs are written (:class:`~worldmodel.lock.FolderLock`);
-    each cell's training locks its own run folder.
+    """Runs the given cells (:func:`comparison_jobs`) on ``engine``'s backend (None: local) and writes compare.md,
+    compare.csv, compare.json and the figures into ``out`` (:func:`write_comparison`). ``out`` is locked while the
+    cells run and the outputs are written (:class:`~worldmodel.lock.FolderLock`); each cell's training locks its
+    own run folder.
 
     Returns:
         ``{"cells": [...], "summary": [...], "table": str, "verdict": str, "files": {name: path}}``.
@@ -146,6 +146,18 @@ def compare_cells(
     Raises:
         ConfigError: If a variant lacks a seed of the reference.
         FolderLockedError: If another process writes into ``out``.
+    """
+    jobs = comparison_jobs(cells, max_eval_windows, long_horizon)
+    with FolderLock(out, "compare"):
+        return write_comparison(run_cells(jobs, engine or CellsConfig(), progress), Path(out))
+
+
+def comparison_jobs(cells: list[Cell], max_eval_windows: int = 1024, long_horizon: int = 160) -> list[CellJob]:
+    """The cell engine's jobs of the given cells (the first variant is the reference; every variant needs each seed
+    of the reference), each named by its run folder.
+
+    Raises:
+        ConfigError: If a variant lacks a seed of the reference.
     """
     reference = cells[0].variant
     seeds = {cell.variant: set() for cell in cells}
@@ -155,16 +167,16 @@ def compare_cells(
         if not seeds[reference] <= found:
             raise ConfigError(f"compare: variant {variant} lacks seeds {sorted(seeds[reference] - found)}")
     settings = {"max_windows": max_eval_windows, "long_horizon": long_horizon}
-    jobs = [
-        CellJob(str(cell.run_dir), {"variant": cell.variant, "seed": cell.seed}, (cell, settings)) for cell in cells
+    return [
+        CellJob(str(cell.run_dir), {"variant": cell.variant, "seed": cell.seed}, run_cell, (cell, settings))
+        for cell in cells
     ]
-    with FolderLock(out, "compare"):
-        records = run_cells(jobs, run_cell, engine or CellsConfig(), progress)
-        return _write_outputs(records, reference, Path(out))
 
 
-def _write_outputs(records: list[dict[str, Any]], reference: str, out: Path) -> dict[str, Any]:
-    """Adds the reach columns to the records and writes compare.md, compare.csv, compare.json and the figures."""
+def write_comparison(records: list[dict[str, Any]], out: Path) -> dict[str, Any]:
+    """Adds the reach columns to the cells' records (in the order of their jobs: the reference's first) and writes
+    compare.md, compare.csv, compare.json and the figures into ``out``; returns :func:`compare_cells`'s result."""
+    reference = records[0]["variant"]
     rows = {record["run_dir"]: load_rows(record["run_dir"], record["iteration"]) for record in records}
     targets = {r["seed"]: r["final_val_rmse"] for r in records if r["variant"] == reference}
     for record in records:

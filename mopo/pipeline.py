@@ -5,8 +5,12 @@ simulator evaluation → report.
 finished stage is skipped on a rerun (a complete dataset, a world model at its last iteration, compared and
 swept cells with their ``cell.json``), an interrupted one continues from its checkpoint. The baseline
 (``world_model_baseline/``) trains on the same data with the same seed, and :mod:`mopo.compare` sets the two
-side by side in ``compare/``. After the sweep, ``diagnostics/`` evaluates the collection's final PPO policy beside
-every offline policy and replays the rewards (:mod:`mopo.diagnostics`, seconds). The ``report/`` folder holds what
+side by side in ``compare/``. With ``backend: processes`` (the quick configs') or ``ray`` the world model, its
+baseline and the sweep's cells are cells of one run of the cell engine (:mod:`mopo.cells`): the two world models
+train at once, and each sweep cell starts as soon as a worker is free after the world model it trains in is done,
+beside the baseline; the numbers are those of ``backend: local``, which runs the stages one after another.
+After the sweep, ``diagnostics/`` evaluates the collection's final PPO policy beside every offline policy and
+replays the rewards (:mod:`mopo.diagnostics`, seconds). The ``report/`` folder holds what
 a reader wants: ``report.md`` (the comparison with its verdict first, then dataset, world-model accuracy, the sweep
 table, "Diagnostics: model or optimizer?", timings), the plots of every stage and the exact configs used
 (``configs/*.yaml``).
@@ -18,21 +22,22 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from envs.collect import CollectConfig, collect
-from mopo.cells import CellsConfig
-from mopo.compare import Cell, compare_cells
+from mopo.cells import CellsConfig, run_cells
+from mopo.compare import Cell, compare_cells, comparison_jobs, write_comparison
 from mopo.diagnostics import diagnostics_section, run_diagnostics
 from mopo.mopo_config import MopoConfig
 from mopo.report import comparison_section
-from mopo.sweep import SweepConfig, cell_name, load_sweep_config, run_sweep
+from mopo.sweep import SweepConfig, cell_name, load_sweep_config, run_sweep, sweep_folder, sweep_jobs, sweep_result
 from mopo.variants import Variant, VariantSpec, as_variant
 from worldmodel.config import load_config, to_dict
+from worldmodel.config import replace as replace_config
 from worldmodel.dataset import TrajectoryDataset
 from worldmodel.dataset_format import DatasetError
 from worldmodel.errors import ConfigError
@@ -57,10 +62,11 @@ def _ant_quick(variant: str) -> Variant:
 class PipelineConfig(CellsConfig):
     """One end-to-end run; each stage is configured by its own YAML, as with the single commands.
 
-    ``backend``, ``ray_address``, ``cell_cpus``, ``cell_gpus`` (:class:`~mopo.cells.CellsConfig`) say where the
-    world models of the comparison train: with ``backend: ray`` the world model and its baseline (and the
-    further comparison seeds) are cells trained at once, as many as Ray's CPUs allow, before the sweep; with
-    ``local`` one after another. The sweep's cells run where its own config says.
+    ``backend``, ``workers``, ``ray_address``, ``cell_cpus``, ``cell_gpus`` (:class:`~mopo.cells.CellsConfig`) say
+    where every cell of the job runs, the sweep's included (they replace the sweep config's own). With
+    ``processes`` or ``ray``, and a baseline, the world model, its baseline (and the further comparison seeds) and
+    the sweep's cells are one grid, as many cells at a time as the workers or Ray's CPUs allow, each sweep cell
+    after the world model it trains in; with ``local`` the stages run one after another in this process.
     """
 
     out: str = "runs/pipeline/ant_quick"
@@ -118,9 +124,10 @@ class _Timings:
         self.seconds: dict[str, float] = json.loads(self.file.read_text()) if self.file.exists() else {}
 
     def record(self, stage: str, start: float, ran: bool = True) -> None:
-        if ran or stage not in self.seconds:
+        """Records the seconds since ``start`` if the stage did work (``ran``); a stage that never did has none."""
+        if ran:
             self.seconds[stage] = time.perf_counter() - start
-        atomic_write_json(self.file, self.seconds)
+            atomic_write_json(self.file, self.seconds)
 
 
 def _reporter(progress: ProgressCallback | None, stage: str) -> Callable[[Any], None] | None:
@@ -144,12 +151,13 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         timings = _Timings(out)
         dataset_path = out / "collect" / "dataset"
         collect_config = _collect_stage(config, out, timings, progress)
-        # On Ray the comparison trains the world model beside its baseline, so the world-model stage then finds
-        # it finished; locally the world model trains first and the comparison reads it back.
-        together = bool(config.baseline_world_model) and config.backend == "ray"
-        comparison = _compare_stage(config, out, dataset_path, timings, progress) if together else None
+        sweep, cell = _sweep_configs(config, out)
+        comparison = sweep_result = None
+        if config.baseline_world_model and config.backend != "local":
+            # The world model trains as a cell of the grid, so the world-model stage then finds it finished.
+            comparison, sweep_result = _grid_stage(config, out, dataset_path, sweep, cell, timings, progress)
         wm_config = _world_model_stage(config, out, dataset_path, timings, progress)
-        if config.baseline_world_model and not together:
+        if config.baseline_world_model and comparison is None:
             comparison = _compare_stage(config, out, dataset_path, timings, progress)
         start = time.perf_counter()
         wm_eval = evaluate_runs(
@@ -162,7 +170,8 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
             )
         )
         timings.record("world_model_eval_s", start)
-        sweep, cell, sweep_result = _sweep_stage(config, out, timings, progress)
+        if sweep_result is None:
+            sweep_result = _sweep_stage(sweep, cell, timings, progress)
         start = time.perf_counter()
         diagnostics = run_diagnostics(
             out / "diagnostics",
@@ -227,40 +236,104 @@ def _world_model_stage(
     return wm_config
 
 
+def _engine(config: PipelineConfig) -> CellsConfig:
+    """Where the job's cells run: the pipeline's own engine keys."""
+    return CellsConfig(
+        backend=config.backend,
+        workers=config.workers,
+        ray_address=config.ray_address,
+        cell_cpus=config.cell_cpus,
+        cell_gpus=config.cell_gpus,
+    )
+
+
+def _comparison_cells(config: PipelineConfig, out: Path, dataset_path: Path) -> list[Cell]:
+    """:func:`comparison_cells` from the world model's own seed."""
+    world_model = as_variant(config.world_model)
+    overrides = [*world_model.overrides, *config.world_model_overrides, f"data.path={dataset_path}"]
+    seed = load_config(TrainConfig, world_model.files, overrides).seed
+    return comparison_cells(config, out, dataset_path, seed)
+
+
 def _compare_stage(
     config: PipelineConfig, out: Path, dataset_path: Path, timings: _Timings, progress: ProgressCallback | None
 ) -> dict[str, Any]:
     """Trains (or reads back) the comparison's cells on ``config``'s backend and compares them in ``out/compare``."""
     start = time.perf_counter()
-    world_model = as_variant(config.world_model)
-    overrides = [*world_model.overrides, *config.world_model_overrides, f"data.path={dataset_path}"]
-    seed = load_config(TrainConfig, world_model.files, overrides).seed
-    cells = comparison_cells(config, out, dataset_path, seed)
-    engine = CellsConfig(config.backend, config.ray_address, config.cell_cpus, config.cell_gpus)
     comparison = compare_cells(
-        cells, out / "compare", long_horizon=config.long_horizon, progress=_reporter(progress, "compare"), engine=engine
+        _comparison_cells(config, out, dataset_path),
+        out / "compare",
+        long_horizon=config.long_horizon,
+        progress=_reporter(progress, "compare"),
+        engine=_engine(config),
     )
     timings.record("compare_s", start, any(cell["status"] != "read" for cell in comparison["cells"]))
     return comparison
 
 
-def _sweep_stage(
-    config: PipelineConfig, out: Path, timings: _Timings, progress: ProgressCallback | None
-) -> tuple[SweepConfig, MopoConfig, dict[str, Any]]:
-    """Runs (or reads back) the λ sweep in ``out/sweep``; returns its two configs and its result."""
-    start = time.perf_counter()
+def _sweep_configs(config: PipelineConfig, out: Path) -> tuple[SweepConfig, MopoConfig]:
+    """The sweep's grid (in ``out/sweep``, on the pipeline's engine) and its cells' MOPO-PPO config (in the world
+    model of ``out/world_model``)."""
     sweep, cell = load_sweep_config(
         config.sweep,
         [*config.sweep_overrides, f"world_model={out / 'world_model'}", f"sweep_dir={out / 'sweep'}"],
     )
-    ran = not all(
+    engine = _engine(config)
+    sweep = replace_config(
+        sweep,
+        backend=engine.backend,
+        workers=engine.workers,
+        ray_address=engine.ray_address,
+        cell_cpus=engine.cell_cpus,
+        cell_gpus=engine.cell_gpus,
+    )
+    return sweep, cell
+
+
+def _sweep_unfinished(sweep: SweepConfig) -> bool:
+    """Whether some cell of the sweep has no ``cell.json`` yet."""
+    return not all(
         (Path(sweep.sweep_dir) / "cells" / cell_name(value, seed) / "cell.json").exists()
         for value in sweep.lambdas
         for seed in range(sweep.seeds)
     )
+
+
+def _sweep_stage(
+    sweep: SweepConfig, cell: MopoConfig, timings: _Timings, progress: ProgressCallback | None
+) -> dict[str, Any]:
+    """Runs (or reads back) the λ sweep; returns its result."""
+    start = time.perf_counter()
+    ran = _sweep_unfinished(sweep)
     sweep_result = run_sweep(sweep, cell, progress=_reporter(progress, "sweep"))
     timings.record("sweep_s", start, ran)
-    return sweep, cell, sweep_result
+    return sweep_result
+
+
+def _grid_stage(
+    config: PipelineConfig,
+    out: Path,
+    dataset_path: Path,
+    sweep: SweepConfig,
+    cell: MopoConfig,
+    timings: _Timings,
+    progress: ProgressCallback | None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The comparison's world models and the sweep's cells as one grid on the pipeline's engine, each sweep cell
+    after the world model it trains in (``out/world_model``), so that it starts beside the baseline; then
+    ``compare/`` and ``sweep/`` are written as their own stages write them. Returns the comparison and the sweep's
+    result."""
+    start = time.perf_counter()
+    models = comparison_jobs(_comparison_cells(config, out, dataset_path), long_horizon=config.long_horizon)
+    policies = [replace(job, after=(str(out / "world_model"),)) for job in sweep_jobs(sweep, cell)]
+    ran = _sweep_unfinished(sweep)
+    with FolderLock(out / "compare", "compare"), sweep_folder(sweep, cell) as sweep_dir:
+        records = run_cells([*models, *policies], sweep, _reporter(progress, "world_models_and_sweep"))
+        comparison = write_comparison(records[: len(models)], out / "compare")
+        result = sweep_result(sweep_dir, records[len(models) :])
+    ran = ran or any(record["status"] != "read" for record in comparison["cells"])
+    timings.record("world_models_and_sweep_s", start, ran)
+    return comparison, result
 
 
 def comparison_cells(config: PipelineConfig, out: Path, dataset_path: Path, seed: int) -> list[Cell]:

@@ -49,8 +49,9 @@ class Progress:
     """The progress display of every command, fed by library progress callbacks (library code never prints).
 
     In a terminal it is a tqdm bar. Without one (a pipe, a log file, CI) it writes plain lines to stderr: one when
-    the stage, the cell or the training phase changes, otherwise at most one every ``MOPO_PROGRESS_SECONDS``
-    (10 s), e.g. ``pipeline collect: iteration 10/66, return 3.2, 1,700 tr/s, 00:12 elapsed``.
+    a stage, a cell or a training phase first shows, otherwise at most one every ``MOPO_PROGRESS_SECONDS`` (10 s)
+    for each of them (cells that run at once take turns without a line per update), e.g. ``pipeline collect:
+    iteration 10/66, return 3.2, 1,700 tr/s, 00:12 elapsed``.
 
     Args:
         command: The command's name, the start of every line.
@@ -66,8 +67,7 @@ class Progress:
         self.bar = tqdm(desc=command, unit="it", dynamic_ncols=True) if sys.stderr.isatty() else None
         self.stage: str | None = None
         self.scope: str | None = None
-        self.label: str | None = None
-        self.last_line = -float("inf")
+        self.last_line: dict[str, float] = {}  # when each label (command, stage, cell, phase) last printed a line
         self.pending: str | None = None
 
     def update(self, info: Any, stage: str | None = None) -> None:
@@ -96,9 +96,9 @@ class Progress:
             return
         now = time.monotonic()
         line = f"{label}: " + ", ".join([*parts, f"{_elapsed(now - self.start)} elapsed"])
-        if label != self.label or now - self.last_line >= self.interval:
+        if now - self.last_line.get(label, -math.inf) >= self.interval:
             print(line, file=sys.stderr, flush=True)
-            self.label, self.last_line, self.pending = label, now, None
+            self.last_line[label], self.pending = now, None
         else:
             self.pending = line
 

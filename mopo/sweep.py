@@ -12,8 +12,9 @@ MOPO-PPO run's keys in one config; everything else configures each cell's ``trai
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -141,10 +142,23 @@ def run_cell(
 
 
 def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs every (λ, seed) cell (finished ones are read back), then writes the report.
+    """Runs every (λ, seed) cell (finished ones are read back) on the sweep's backend, then writes the report.
 
-    The sweep folder is locked for the whole sweep (:class:`~worldmodel.lock.FolderLock`); each cell's
-    ``train-policy`` run locks its own cell folder.
+    The sweep folder is locked for the whole sweep (:func:`sweep_folder`); each cell's ``train-policy`` run locks
+    its own cell folder.
+
+    Raises:
+        ConfigError: If ``world_model`` is empty.
+        FolderLockedError: If another process writes into ``sweep_dir``.
+    """
+    with sweep_folder(sweep, base) as folder:
+        return sweep_result(folder, run_cells(sweep_jobs(sweep, base), sweep, progress))
+
+
+@contextlib.contextmanager
+def sweep_folder(sweep: SweepConfig, base: MopoConfig) -> Iterator[Path]:
+    """Holds ``sweep_dir`` (:class:`~worldmodel.lock.FolderLock`) with the sweep's record ``sweep.json`` written,
+    while its cells run; yields the folder.
 
     Raises:
         ConfigError: If ``world_model`` is empty.
@@ -155,15 +169,24 @@ def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback |
     folder = Path(sweep.sweep_dir)
     with FolderLock(folder, "sweep"):
         atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
-        jobs = [
-            CellJob(
-                cell_name(penalty_lambda, seed),
-                {"lambda": penalty_lambda, "seed": seed},
-                (base, sweep, penalty_lambda, seed),
-            )
-            for penalty_lambda in sweep.lambdas
-            for seed in range(sweep.seeds)
-        ]
-        cells = run_cells(jobs, run_cell, sweep, progress)
-        report = write_sweep_report(folder, cells)
-    return {"sweep_dir": str(folder), "cells": cells, "report": report}
+        yield folder
+
+
+def sweep_jobs(sweep: SweepConfig, base: MopoConfig) -> list[CellJob]:
+    """The cell engine's jobs of every (λ, seed) cell, λ-major, each named by its folder (:func:`cell_name`)."""
+    return [
+        CellJob(
+            cell_name(penalty_lambda, seed),
+            {"lambda": penalty_lambda, "seed": seed},
+            run_cell,
+            (base, sweep, penalty_lambda, seed),
+        )
+        for penalty_lambda in sweep.lambdas
+        for seed in range(sweep.seeds)
+    ]
+
+
+def sweep_result(folder: Path, cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """Writes the report of the finished cells' records (in the order of :func:`sweep_jobs`) into ``folder``;
+    returns :func:`run_sweep`'s result."""
+    return {"sweep_dir": str(folder), "cells": cells, "report": write_sweep_report(folder, cells)}

@@ -12,3 +12,7 @@ baseline_world_model:
   config: [configs/ant/wm.yaml, configs/wm/fixed32.yaml, configs/ant/wm_quick.yaml]
 compare_seeds: 1
 sweep: configs/ant/sweep_quick.yaml
+# The two world models at once, then each sweep cell as a core frees up (the sweep's cells start once the adaptive
+# model is trained, beside the baseline): one process per cell, one torch thread each, as many as the cores
+# (`workers`, `cell_cpus`); the numbers are those of `backend: local` (tests/mopo/test_pipeline.py).
+backend: processes

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -44,11 +46,17 @@ def _tiny_pipeline(tmp_path: Path) -> list[str]:
     return args
 
 
-@pytest.mark.slow
-def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
-    args = _tiny_pipeline(tmp_path)
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def local_job(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[str], Path]:
+    """The tiny job run by ``mopo pipeline`` on the local backend: its arguments and its folder."""
+    args = _tiny_pipeline(tmp_path_factory.mktemp("local_pipeline"))
     assert main(args) == 0
+    return args, Path(args[1].removeprefix("out="))
+
+
+@pytest.mark.slow
+def test_pipeline_end_to_end_and_resume(local_job: tuple[list[str], Path], monkeypatch) -> None:
+    args, out = local_job
     report = (out / "report" / "report.md").read_text()
     assert "## MOPO-PPO λ sweep" in report and "| 0 | 1 |" in report and "| 1 | 1 |" in report
     # The comparison comes first: its table (baseline first, the world model trained with fewer rollout steps),
@@ -89,21 +97,48 @@ def test_pipeline_end_to_end_and_resume(tmp_path: Path, monkeypatch) -> None:
     assert [path.stat().st_mtime_ns for path in trained] == before
 
 
+def _csv(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
+    return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(path.open())]
+
+
+def _numbers(data: Any) -> list[float]:
+    """Every number in a JSON document, in key order (the paths, which name other folders, left out)."""
+    if isinstance(data, dict):
+        return [number for key in sorted(data) for number in _numbers(data[key])]
+    if isinstance(data, list):
+        return [number for item in data for number in _numbers(item)]
+    return [data] if isinstance(data, int | float) else []
+
+
 @pytest.mark.slow
-def test_on_ray_the_world_model_trains_beside_its_baseline(tmp_path: Path) -> None:
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+@pytest.mark.parametrize("backend", ["processes", "ray"])
+def test_the_world_models_and_the_sweep_are_one_grid_with_the_local_numbers(
+    backend: str, local_job: tuple[list[str], Path], tmp_path: Path
+) -> None:
+    ray = pytest.importorskip("ray") if backend == "ray" else None
+    if ray is not None:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         updates: list[tuple[str, dict]] = []
         args = _tiny_pipeline(tmp_path)
-        config = load_config(mopo.pipeline.PipelineConfig, None, [*args[1:], "backend=ray"])
+        config = load_config(mopo.pipeline.PipelineConfig, None, [*args[1:], f"backend={backend}", "workers=2"])
         mopo.pipeline.run_pipeline(config, progress=lambda stage, info: updates.append((stage, info)))
     finally:
-        ray.shutdown()
-    # Both world models were cells of the comparison (trained there, on Ray); the world-model stage found its
-    # model finished and reported no training iteration.
-    done = {info["variant"] for stage, info in updates if stage == "compare" and info.get("status") == "done"}
-    assert done == {"wm", "wm_fixed16"}
-    assert not [info for stage, info in updates if stage == "world_model"]
-    out = tmp_path / "out"
-    assert (out / "report" / "report.md").exists() and (out / "world_model" / "cell.json").exists()
+        if ray is not None:
+            ray.shutdown()
+    # Both world models and the sweep's cells were cells of one grid; no stage trained anything on its own, and
+    # each sweep cell started after the world model it trains in was done (beside the baseline, here).
+    assert not [info for stage, info in updates if stage in ("world_model", "compare", "sweep")]
+    cells = [(info.get("variant", info.get("lambda")), info["status"]) for _, info in updates if "status" in info]
+    assert sorted(str(name) for name, status in cells if status == "done") == ["0.0", "1.0", "wm", "wm_fixed16"]
+    started = "queued" if backend == "ray" else "running"
+    assert cells.index(("wm", "done")) < min(cells.index((0.0, started)), cells.index((1.0, started)))
+    # The numbers are the local job's: comparison, sweep, world-model evaluation and diagnostics.
+    out, local = tmp_path / "out", local_job[1]
+    walls = ("run_dir", "wall_s", "reach_wall_s")
+    assert _csv(out / "compare" / "compare.csv", walls) == _csv(local / "compare" / "compare.csv", walls)
+    assert _csv(out / "sweep" / "sweep.csv", ("run_dir",)) == _csv(local / "sweep" / "sweep.csv", ("run_dir",))
+    for name in ("world_model_eval/eval.json", "diagnostics/diagnostics.json", "sweep/cells/lambda_1_seed_0/cell.json"):
+        assert _numbers(json.loads((out / name).read_text())) == _numbers(json.loads((local / name).read_text()))
+    timings = json.loads((out / "timings.json").read_text())
+    assert set(timings) == {"collect_s", "world_models_and_sweep_s", "world_model_eval_s", "diagnostics_s"}
