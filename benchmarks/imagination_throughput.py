@@ -10,7 +10,8 @@ shipped ANYmal-D configs do); every row names its feedback. Reported, all from t
   resets with history encoding, logs), best of ``--repeats`` blocks of ``--steps`` steps;
 - ``model steps/s``: the same for ``WorldModel.step`` alone (from the env's rollout state: its streams); its
   achieved FLOP/s is ``ModelFlops.step() x N`` per step (analytic matmul FLOPs, :mod:`worldmodel.flops`, all
-  streams) as a fraction of this device's fp32 matmul peak (best of several large ``torch.mm``, TF32 off);
+  streams) as a fraction of this device's matmul peak in the row's precision (best of several large ``torch.mm``;
+  ``--precisions fp32 tf32`` gives a block of rows with TF32 off, then one with it on);
 - ``resets/step``: envs reset per step. Untouched random weights drift out of the data's range within a few
   steps, so about a sixth of the envs reset (and encode a 31-step history) every step; the ``calm`` rows scale the
   last head layer by 0.01 (same compute, predictions stay near the data, like a trained model's), so resets are
@@ -35,7 +36,7 @@ from typing import get_args
 
 import gymnasium
 import torch
-from timing import best_time, matmul_peak, strict_fp32
+from timing import PRECISIONS, add_precisions, best_time, matmul_peak, set_precision
 
 from envs import make_task
 from envs.collect import CollectConfig, collect
@@ -104,6 +105,12 @@ def build(data_dir: Path, device: torch.device, feedback: str) -> tuple[LoadedWo
     return LoadedWorldModel(model.eval(), normalizer, meta, {}, Path("random-weights")), windows
 
 
+def _peak(device: torch.device, precision: str, size: int) -> float:
+    """The matmul peak in ``precision``."""
+    set_precision(precision)
+    return matmul_peak(device, size, 8)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096], help="numbers of envs N")
@@ -113,28 +120,30 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--feedback", choices=get_args(Feedback), default="mean", help="ModelConfig.feedback")
     parser.add_argument("--mujoco-steps", type=int, default=2000)
+    parser.add_argument("--peak-size", type=int, default=4096, help="size of the matmul peak probe")
     parser.add_argument("--weights", nargs="+", choices=["random", "calm"], default=["random", "calm"])
     parser.add_argument(
         "--compile-step", action="store_true", help="also time imagination.compile_step=true beside each eager row"
     )
+    add_precisions(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    precision = strict_fp32()
     task = make_task("ant")
 
     with tempfile.TemporaryDirectory() as tmp:
         world_model, windows = build(Path(tmp), device, args.feedback)
         torch.set_num_threads(args.threads)  # the collector sets its own thread count
-        peak = matmul_peak(device, 4096, 8)
+        peaks = {precision: _peak(device, precision, args.peak_size) for precision in args.precisions}
         mujoco = mujoco_steps_per_second(args.mujoco_steps)
         flops = ModelFlops.of(world_model.model).step()
         threads = torch.get_num_threads()
-        print(f"device {device}, torch threads {threads}, {precision}, matmul peak {peak / 1e9:,.1f} GFLOP/s")
+        peak_text = ", ".join(f"{PRECISIONS[p]} {peak / 1e9:,.1f}" for p, peak in peaks.items())
+        print(f"device {device}, torch threads {threads}, matmul peak [GFLOP/s]: {peak_text}")
         print(f"MuJoCo Ant-v5 single-threaded: {mujoco:,.0f} steps/s; world-model step: {flops / 1e6:.2f} MFLOP/env")
         print()
-        columns = ["feedback", "weights", "step", "N", "env steps/s", "model steps/s", "model GFLOP/s", "% of peak"]
-        columns += ["resets/step", "x MuJoCo", "env steps/s vs eager"]
+        columns = ["precision", "feedback", "weights", "step", "N", "env steps/s", "model steps/s", "model GFLOP/s"]
+        columns += ["% of peak", "resets/step", "x MuJoCo", "env steps/s vs eager"]
         print("| " + " | ".join(columns) + " |")
         print("|---" * len(columns) + "|")
         calm = copy.deepcopy(world_model)
@@ -143,7 +152,8 @@ def main() -> None:
             calm.model.head[-1].bias.mul_(0.01)
         models = {"random": world_model, "calm": calm}
         modes = [False, True] if args.compile_step else [False]
-        for label, n in itertools.product(args.weights, args.sizes):
+        for precision, label, n in itertools.product(args.precisions, args.weights, args.sizes):
+            set_precision(precision)
             eager_time = None
             for compiled in modes:
                 config = ImaginationConfig(num_envs=n, device=str(device), seed=0, compile_step=compiled)
@@ -152,9 +162,10 @@ def main() -> None:
                 eager_time = eager_time or env_time
                 achieved = flops * n / model_time
                 print(
-                    f"| {args.feedback} | {label} | {'compiled' if compiled else 'eager'} | {n} | {n / env_time:,.0f} "
-                    f"| {n / model_time:,.0f} | {achieved / 1e9:,.1f} | {achieved / peak:.0%} | {resets:.1f} "
-                    f"| {n / env_time / mujoco:.1f} | {eager_time / env_time:.2f} |"
+                    f"| {precision} | {args.feedback} | {label} | {'compiled' if compiled else 'eager'} | {n} "
+                    f"| {n / env_time:,.0f} | {n / model_time:,.0f} | {achieved / 1e9:,.1f} "
+                    f"| {achieved / peaks[precision]:.0%} | {resets:.1f} | {n / env_time / mujoco:.1f} "
+                    f"| {eager_time / env_time:.2f} |"
                 )
 
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
-from timing import best_time, matmul_peak, strict_fp32
+from timing import best_time, matmul_peak, set_precision
 from torch import Tensor, nn
 
 from envs import make_task
@@ -341,7 +341,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    precision = strict_fp32()
+    precision = set_precision()
     task = make_task(args.robot)
     peak_size = args.peak_size or (8192 if device.type == "cuda" else 2048)
     peak = matmul_peak(device, peak_size, max(3, args.repeats))

@@ -13,10 +13,12 @@ the whole iteration (collection + update), the rate a policy's imagined budget i
 from __future__ import annotations
 
 import argparse
+import itertools
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from timing import add_precisions, set_precision
 
 from mopo.mopo_config import MopoConfig
 from mopo.train import train_policy
@@ -33,13 +35,16 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=24, help="num_steps_per_env")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
+    add_precisions(parser)
     args = parser.parse_args()
+    print(f"device {args.device}")
     print(
-        "| N | steps/env | collection [s] | update [s] | iteration [s] | imagined env-steps/s in collection "
-        "| imagined env-steps/s, whole iteration |"
+        "| precision | N | steps/env | collection [s] | update [s] | iteration [s] "
+        "| imagined env-steps/s in collection | imagined env-steps/s, whole iteration |"
     )
-    print("|---|---|---|---|---|---|---|")
-    for size in args.sizes:
+    print("|---|---|---|---|---|---|---|---|")
+    for size, precision in itertools.product(args.sizes, args.precisions):
+        set_precision(precision)
         with tempfile.TemporaryDirectory() as folder:
             config = load_config(
                 MopoConfig,
@@ -62,7 +67,7 @@ def main() -> None:
         collection = np.mean([r["policy/collection_time_s"] for r in rows[1:]])
         update = np.mean([r["policy/update_time_s"] for r in rows[1:]])
         print(
-            f"| {size} | {args.steps} | {collection:.2f} | {update:.2f} | {collection + update:.2f} | "
+            f"| {precision} | {size} | {args.steps} | {collection:.2f} | {update:.2f} | {collection + update:.2f} | "
             f"{size * args.steps / collection:,.0f} | {size * args.steps / (collection + update):,.0f} |"
         )
 

@@ -1,10 +1,12 @@
-"""Timing helpers of the benchmark scripts: device synchronisation, strict fp32, best-of-N timing, the matmul peak.
+"""Timing helpers of the benchmark scripts: device synchronisation, the fp32 precision (TF32 off or on), best-of-N
+timing, the matmul peak.
 
 The scripts run as ``python benchmarks/<script>.py``, so this module is imported from the scripts' own folder.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable
 
@@ -17,21 +19,36 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def strict_fp32() -> str:
-    """Turns TF32 off for cuBLAS and cuDNN, so every timed row and the matmul peak are computed in fp32.
+PRECISIONS = {"fp32": "fp32 (TF32 off)", "tf32": "TF32 on"}
+"""The fp32 precisions a script can time, by the name of ``--precisions``, with their header text."""
+
+
+def add_precisions(parser: argparse.ArgumentParser) -> None:
+    """The ``--precisions`` argument of a script: one block of rows per precision, each with its own matmul peak."""
+    parser.add_argument(
+        "--precisions",
+        nargs="+",
+        choices=list(PRECISIONS),
+        default=["fp32"],
+        help="fp32 (TF32 off) and/or tf32 (TF32 matmuls, convolutions and RNNs); one block of rows each",
+    )
+
+
+def set_precision(precision: str = "fp32") -> str:
+    """Sets the fp32 precision of cuBLAS and cuDNN: full fp32 (``fp32``, the default of every script) or TF32
+    (``tf32``) for matmuls, convolutions and RNNs alike; returns the precision's header text.
 
     torch's cuDNN RNNs default to TF32 (``torch.backends.cudnn.rnn.fp32_precision == "tf32"`` in torch 2.13) while
-    ``torch.mm`` defaults to fp32: left alone, a GRU row on a GPU would be measured against the wrong peak. Has no
-    effect on the CPU. Returns the precision for the scripts' header line.
+    ``torch.mm`` defaults to fp32: left alone, a GRU row on a GPU would be measured against the wrong peak, so both
+    are set, and the matmul peak is measured in the same precision. The switches are the ``allow_tf32`` ones, which
+    torch keeps in step with the per-operator ``fp32_precision`` values; setting only the latter to ``ieee`` leaves
+    ``cudnn.allow_tf32`` on, and torch 2.13 refuses that mix where it reads the flags back (``torch.onnx.export`` of
+    a trained policy). Has no effect on the CPU.
     """
-    if hasattr(torch.backends.cudnn, "rnn"):  # the per-backend precision API (torch >= 2.9)
-        torch.backends.cuda.matmul.fp32_precision = "ieee"
-        torch.backends.cudnn.conv.fp32_precision = "ieee"
-        torch.backends.cudnn.rnn.fp32_precision = "ieee"
-    else:
-        torch.backends.cuda.matmul.allow_tf32 = False
-        torch.backends.cudnn.allow_tf32 = False
-    return "fp32 (TF32 off)"
+    tf32 = precision == "tf32"
+    torch.backends.cuda.matmul.allow_tf32 = tf32
+    torch.backends.cudnn.allow_tf32 = tf32
+    return PRECISIONS[precision]
 
 
 def best_time(fn: Callable[[], object], device: torch.device, steps: int, repeats: int) -> float:
