@@ -29,7 +29,9 @@ and 6 are :mod:`mopo.imagination_step`):
    ``config.rejected_end``.
 6. truncate: a time-out (PPO bootstraps it) at ``config.episode_length`` steps, or at the first step with
    ``u > kappa * u_ref`` (``config.truncate_kappa``).
-7. reset: done envs restart at once. Every ended episode counts under exactly one cause, in the order of
+7. events (``config.events``, off by default; :mod:`mopo.imagination_events`): commands resampled, pushes on the
+   observed and fed states, and, in :meth:`ImaginationEnv.get_observations`, observation noise.
+8. reset: done envs restart at once. Every ended episode counts under exactly one cause, in the order of
    :data:`~mopo.episodes.END_CAUSES`.
 
 Task context (``Task.initial_context``): per-env quantities the reward and observation need but the state lacks
@@ -53,6 +55,7 @@ from torch import Tensor
 from envs.task import Task
 from mopo.episodes import END_CAUSES, EpisodeBook
 from mopo.imagination_config import ImaginationConfig, check_compatible
+from mopo.imagination_events import ImaginationEvents
 from mopo.imagination_step import (
     GuardedStep,
     StateGuard,
@@ -86,10 +89,11 @@ class ImaginationEnv(VecEnv):
         config: The imagined environment.
         world_model: A loaded world model (model, normalizer, dataset metadata); the model is moved to the device.
         task: The task whose reward, termination and policy observation are used; must match the model's data.
-        windows: Windows of the split whose segments give the start histories (their dataset and normalizer);
-            u_ref is measured on them when the world model records none.
+        windows: Windows of the split whose segments give the start histories (their dataset and normalizer).
         state_bounds: Raw per-dim (low, high) (D,) of the training states for the range check; None computes
             them from ``windows``' segments (pass the train split's when starting from validation segments).
+        penalty: The penalty, resolved on the training split (:func:`~mopo.penalty.resolve_penalty`); None resolves
+            it on ``windows``, which must then be the training split.
 
     Attributes:
         state: Raw observed state of every env. Shape: (N, D).
@@ -113,6 +117,7 @@ class ImaginationEnv(VecEnv):
         task: Task,
         windows: WindowData,
         state_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        penalty: UncertaintyPenalty | None = None,
     ) -> None:
         check_compatible(config, world_model, task)
         self.config, self.task, self.world_model, self.windows = config, task, world_model, windows
@@ -122,7 +127,9 @@ class ImaginationEnv(VecEnv):
         self.num_envs, self.num_actions = config.num_envs, task.action_dim
         self.max_episode_length = config.episode_length
         self.num_members = self.model.num_members
-        self.penalty: UncertaintyPenalty = resolve_penalty(config, world_model, windows)
+        if penalty is None:
+            penalty = resolve_penalty(config, world_model, windows)
+        self.penalty: UncertaintyPenalty = penalty
         bound = self.penalty.max_uncertainty
         rejected_uncertainty = bound if math.isfinite(bound) else 0.0
 
@@ -139,6 +146,7 @@ class ImaginationEnv(VecEnv):
         self._generator = torch.Generator(device=self.device).manual_seed(config.seed)
         self._context_generator = torch.Generator(device=self.device).manual_seed(config.seed + CONTEXT_SEED_OFFSET)
         self.rollout = ModelRolloutState(self.model, self.num_envs, self.device, config.compile_step)
+        self.events = ImaginationEvents(config.events, task, self.num_envs, self.normalizer, self.device, config.seed)
         self.cfg = self.describe()
 
         n = self.num_envs
@@ -161,8 +169,9 @@ class ImaginationEnv(VecEnv):
     # ------------------------------------------------------------------------------------------------------
 
     def get_observations(self) -> TensorDict:
-        """``{"policy": task.policy_observation(state, context=context)}``, (N, O)."""
-        observation = self.task.policy_observation(self.state, context=self.context)
+        """``{"policy": task.policy_observation(state, context=context)}``, (N, O), with the training events'
+        observation noise when it is on."""
+        observation = self.events.observe(self.task.policy_observation(self.state, context=self.context))
         return TensorDict({"policy": observation}, batch_size=[self.num_envs])
 
     @torch.no_grad()
@@ -201,8 +210,10 @@ class ImaginationEnv(VecEnv):
         raw_reward, penalty = self._reward(state, action, guarded, contacts)
         terminated, rejected_time_outs, causes = terminations(prediction, guarded, self.task, *self._end_rules)
         time_outs, causes = self._truncate(guarded.uncertainty_per_env, terminated, rejected_time_outs, causes)
-        self.state = guarded.next_state
-        self.rollout.commit(hidden, guarded.fed)
+        self.state, fed = guarded.next_state, guarded.fed
+        if self.events.active:
+            self.state, fed = self.events.step(self.state, fed, self.context)
+        self.rollout.commit(hidden, fed)
         step_counts = self.episodes.add_step(raw_reward, penalty, causes)
         dones = terminated | time_outs
         log = self._log(raw_reward, penalty, guarded.uncertainty_per_env, step_counts, time_outs)
@@ -237,7 +248,7 @@ class ImaginationEnv(VecEnv):
         """The observed next state per ``config.prediction`` and its u, through the guard (steps 2 and 3)."""
         mode, per_member = self.config.prediction, self.rollout.per_member
         observed, fed = select_state(prediction, mode, self.head, per_member, self._generator)
-        uncertainty = uncertainty_per_sample(prediction, self.config.uncertainty)
+        uncertainty = uncertainty_per_sample(prediction, self.config.uncertainty, self.model.uncertainty_dims)
         return self.state_guard(state, observed, fed, self.rollout.fed, uncertainty)
 
     def _reward(
@@ -373,6 +384,7 @@ class ImaginationEnv(VecEnv):
         self.start_row = self.start_row.index_copy(0, env_ids, histories.index.to(self.device, torch.long))
         self.episode_length_buf = self.episode_length_buf.index_fill(0, env_ids, 0)
         self.episodes.restart(env_ids)
+        self.events.restart(env_ids)
         contacts = None if histories.contacts is None else histories.contacts.to(self.device)
         history_actions = self.normalizer.denormalize_actions(actions)
         self.task.reset_context(self.context, env_ids, self._context_generator, history_actions, contacts)

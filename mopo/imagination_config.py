@@ -4,10 +4,11 @@ the check that a world model and a task fit them."""
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, Literal, get_args, get_type_hints
 
 from envs.task import Task
+from mopo.imagination_events import EventsConfig
 from worldmodel.checkpoint import LoadedWorldModel
 from worldmodel.errors import ConfigError
 from worldmodel.ranges import bounded, check_ranges
@@ -44,13 +45,14 @@ class ImaginationConfig:
     """lambda of the penalized reward (>= 0; 0 = no penalty); see ``penalty``."""
     penalty: PenaltyMode = "normalized"
     """``normalized``: ``r - lambda * u / u_ref``, u_ref the world model's reference uncertainty
-    (:func:`worldmodel.reference.reference_uncertainty`), so lambda = 1 costs one reward unit per step at the
-    calibrated uncertainty; ``reward_scaled``: ``r - lambda * r_scale * u / u_ref``, r_scale the std of the data's
-    per-step reward, so lambda = 1 costs one typical reward change per step at the calibrated uncertainty
+    (:func:`worldmodel.reference.reference_uncertainty`: the final model's mean u at ``reference_step`` over the
+    training windows), so lambda = 1 costs one reward unit per step at u = u_ref; ``reward_scaled``:
+    ``r - lambda * r_scale * u / u_ref``, r_scale the std of the training data's per-step reward, so lambda = 1
+    costs one typical reward change per step at u = u_ref
     (:mod:`mopo.penalty` says why); ``raw``: ``r - lambda * u`` (lambda then carries the units of u)."""
     reference_step: int = bounded(2, low=1)
-    """Forecast step of u_ref when it is a validation or measured value (not a calibrated threshold T); 2 is the
-    paper's anchor."""
+    """Forecast step k of u_ref, the final model's mean u at step k over the training windows, for every model type
+    (:data:`worldmodel.reference.DEFINITION`); 2 is the paper's anchor."""
     max_penalty_ratio: float = bounded(MAX_PENALTY_RATIO, low=0, open_low=True)
     """u enters the penalty clipped at ``max_penalty_ratio * u_ref`` (:mod:`mopo.penalty` says why 100), so PPO never
     sees an unbounded reward from a model whose predictions explode."""
@@ -76,6 +78,9 @@ class ImaginationConfig:
     never cheaper than staying, at every lambda (``mopo/imagination_step.py`` says why). ``termination``: a terminal
     step with the task's reward of the clamped state, the rule before that choice; at lambda = 0 it makes leaving
     the data a free end of every episode whose rewards are still negative, which PPO learns to take (RESULTS.md)."""
+    events: EventsConfig = field(default_factory=EventsConfig)
+    """Training events: command resampling inside episodes, pushes, observation noise (``mopo/imagination_events.py``;
+    all off by default). Evaluations run without them (:func:`without_events`)."""
     start_split: StartSplit = "train"
     """Split whose segments give the start histories (used by :func:`mopo.imagination_factory.make_imagination_env`)."""
     seed: int = bounded(0, low=0)
@@ -96,6 +101,12 @@ class ImaginationConfig:
                     f"imagination.{f.name}: expected one of {allowed}, got {getattr(self, f.name)!r}; fix the config"
                 )
         check_ranges(self, "imagination")
+
+
+def without_events(config: ImaginationConfig) -> ImaginationConfig:
+    """``config`` with every training event off: what the evaluations in the world model run, as the simulator's
+    evaluation runs MuJoCo undisturbed."""
+    return dataclasses.replace(config, events=EventsConfig())
 
 
 def check_compatible(config: ImaginationConfig, world_model: LoadedWorldModel, task: Task) -> None:

@@ -8,12 +8,12 @@ swept cells with their ``cell.json``), an interrupted one continues from its che
 side by side in ``compare/``. With ``backend: processes`` (the quick configs') or ``ray`` the world model, its
 baseline and the sweep's cells are cells of one run of the cell engine (:mod:`mopo.cells`): the two world models
 train at once, and each sweep cell starts as soon as a worker is free after the world model it trains in is done,
-beside the baseline; the numbers are those of ``backend: local``, which runs the stages one after another.
-After the sweep, ``diagnostics/`` evaluates the collection's final PPO policy beside every offline policy and
-replays the rewards (:mod:`mopo.diagnostics`, seconds). The ``report/`` folder holds what
-a reader wants: ``report.md`` (the comparison with its verdict first, then dataset, world-model accuracy, the sweep
-table, "Diagnostics: model or optimizer?", timings), the plots of every stage and the exact configs used
-(``configs/*.yaml``).
+beside the baseline; the numbers are those of ``backend: local``, which runs the stages one after another. On
+every backend the sweep then evaluates the collection's final PPO policy beside every offline policy, in the
+pipeline's own process after the cells (:mod:`mopo.yardstick`); ``diagnostics/`` reads those pairs and replays the
+rewards (:mod:`mopo.diagnostics`). The ``report/`` folder holds what a reader wants: ``report.md`` (the comparison
+with its verdict first, then dataset, world-model accuracy, the sweep tables, "Diagnostics: model or optimizer?",
+timings), the plots of every stage and the exact configs used (``configs/*.yaml``).
 """
 
 from __future__ import annotations
@@ -175,10 +175,8 @@ def run_pipeline(config: PipelineConfig, progress: ProgressCallback | None = Non
         start = time.perf_counter()
         diagnostics = run_diagnostics(
             out / "diagnostics",
-            out / "collect" / "ppo_final.pt",
             dataset_path,
             out / "world_model",
-            sweep,
             cell,
             sweep_result["cells"],
             sorted({1, 8, 32, config.long_horizon} - {0}),
@@ -321,8 +319,8 @@ def _grid_stage(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The comparison's world models and the sweep's cells as one grid on the pipeline's engine, each sweep cell
     after the world model it trains in (``out/world_model``), so that it starts beside the baseline; then
-    ``compare/`` and ``sweep/`` are written as their own stages write them. Returns the comparison and the sweep's
-    result."""
+    ``compare/`` and ``sweep/`` (its yardsticks in ``sweep/behaviour/``, evaluated here after the cells) are
+    written as their own stages write them. Returns the comparison and the sweep's result."""
     start = time.perf_counter()
     models = comparison_jobs(_comparison_cells(config, out, dataset_path), long_horizon=config.long_horizon)
     policies = [replace(job, after=(str(out / "world_model"),)) for job in sweep_jobs(sweep, cell)]
@@ -330,7 +328,7 @@ def _grid_stage(
     with FolderLock(out / "compare", "compare"), sweep_folder(sweep, cell) as sweep_dir:
         records = run_cells([*models, *policies], sweep, _reporter(progress, "world_models_and_sweep"))
         comparison = write_comparison(records[: len(models)], out / "compare")
-        result = sweep_result(sweep_dir, records[len(models) :])
+        result = sweep_result(sweep_dir, records[len(models) :], cell, sweep, _reporter(progress, "sweep"))
     ran = ran or any(record["status"] != "read" for record in comparison["cells"])
     timings.record("world_models_and_sweep_s", start, ran)
     return comparison, result
@@ -446,21 +444,14 @@ def _world_model_section(run_eval: dict[str, Any]) -> list[str]:
 
 
 def _sweep_section(sweep_result: dict[str, Any]) -> list[str]:
-    """The sweep's table, then the behaviour policy's numbers when a cell recorded them."""
-    lines = [
+    """The sweep's tables (the behaviour policy's checkpoint beside every cell, the data's continuation on its
+    complete starts) and verdict, as ``sweep.md`` has them."""
+    return [
         "## MOPO-PPO λ sweep (simulator evaluation from held-out starts)",
         "",
         Path(sweep_result["report"]["table"]).read_text().rstrip(),
         "",
     ]
-    behaviour = next((c.get("behaviour") for c in sweep_result["cells"] if c.get("behaviour")), None)
-    if behaviour:
-        lines += [
-            "Behaviour policy (the one that collected the data): "
-            + ", ".join(f"{key} {value:.3g}" for key, value in behaviour.items() if isinstance(value, int | float)),
-            "",
-        ]
-    return lines
 
 
 def _mean(values: list[float]) -> float:

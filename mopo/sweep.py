@@ -3,11 +3,13 @@
 ``mopo sweep --config configs/ant/mopo.yaml lambdas=[0,0.5,1,2,5] seeds=3`` trains one policy per
 (λ, seed) cell in the world model, evaluates it in the simulator from held-out starts, and writes
 ``cells/lambda_<λ>_seed_<s>/cell.json``. A cell whose ``cell.json`` exists is finished and skipped on a
-rerun; an interrupted cell resumes from its policy checkpoint. When all cells are done, the report
-(:mod:`mopo.report`) writes ``sweep.csv``, ``sweep.md`` and the PNG plots into the sweep folder.
+rerun; an interrupted cell resumes from its policy checkpoint. When all cells are done, the behaviour policy's
+checkpoint is evaluated by every cell's own final-evaluation config into ``behaviour/lambda_<λ>_seed_<s>.json``
+(read back on a rerun) and set beside the cell with the data's own continuation (:mod:`mopo.yardstick`); then the
+report (:mod:`mopo.report`) writes ``sweep.csv``, ``sweep.md`` and the PNG plots into the sweep folder.
 
-The sweep's own keys (``lambdas``, ``seeds``, ``sweep_dir``, ``final_eval_starts``) sit beside the
-MOPO-PPO run's keys in one config; everything else configures each cell's ``train-policy`` run.
+The sweep's own keys (``lambdas``, ``seeds``, ``sweep_dir``, ``final_eval_starts``, ``behaviour_policy``) sit
+beside the MOPO-PPO run's keys in one config; everything else configures each cell's ``train-policy`` run.
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ from mopo.mopo_config import MopoConfig
 from mopo.report import write_sweep_report
 from mopo.sim_evaluator import SimEvalConfig
 from mopo.train import train_policy
+from mopo.yardstick import behaviour_checkpoint, cell_yardstick, evaluate_behaviour
 from worldmodel.config import ConfigFiles, config_data, from_dict, replace, to_dict
+from worldmodel.dataset import TrajectoryDataset
 from worldmodel.errors import ConfigError
 from worldmodel.io import atomic_write_json, provenance
 from worldmodel.lock import FolderLock
@@ -45,6 +49,10 @@ class SweepConfig(CellsConfig):
     """Output folder: cells/, sweep.csv, sweep.md, plots."""
     final_eval_starts: int = bounded(64, low=1)
     """Held-out start states of each cell's final simulator evaluation."""
+    behaviour_policy: str = ""
+    """The behaviour policy's rsl-rl checkpoint every cell is set against (:mod:`mopo.yardstick`), e.g. an earlier
+    ``ppo/model_<iteration>.pt`` of the collection; empty takes the collection's ``ppo_final.pt`` beside the
+    dataset folder, and a dataset without one (an imported dataset) is reported as having no yardstick."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -83,7 +91,7 @@ def final_evaluation_config(
 ) -> EvaluateConfig:
     """The ``mopo evaluate`` config of a cell's final evaluation (its world model and imagination, λ included,
     ``final_eval_starts`` held-out starts, ``sim_eval_horizon`` steps, the cell's seed) for ``policy``: the cell's
-    run folder, or a yardstick evaluated exactly like it (the behaviour policy, :mod:`mopo.diagnostics`)."""
+    run folder, or a yardstick evaluated exactly like it (the behaviour policy, :mod:`mopo.yardstick`)."""
     return EvaluateConfig(
         policy=str(policy),
         world_model=config.world_model,
@@ -123,6 +131,7 @@ def run_cell(
         "penalty_mode": config.imagination.penalty,
         "u_ref": evaluation["setup"]["penalty"]["u_ref"],
         "u_ref_source": evaluation["setup"]["penalty"]["u_ref_source"],
+        "reward_scale": evaluation["setup"]["penalty"]["reward_scale"],
         "iterations": summary["iterations"],
         "imagined_return": evaluation["imagined"]["return_mean"],
         "imagined_penalized_return": evaluation["imagined"]["penalized_return_mean"],
@@ -141,8 +150,40 @@ def run_cell(
     return record
 
 
+def with_yardsticks(
+    cells: list[dict[str, Any]], base: MopoConfig, sweep: SweepConfig, progress: ProgressCallback | None = None
+) -> list[dict[str, Any]]:
+    """The cells' records, each with its ``yardstick`` (:func:`mopo.yardstick.cell_yardstick`): the behaviour
+    checkpoint evaluated by the cell's own final-evaluation config into ``<sweep_dir>/behaviour/<cell>.json`` (a
+    report made by the same config is read back), and the data's continuation on the cell's starts.
+
+    Raises:
+        ConfigError: If ``sweep.behaviour_policy`` names a file that does not exist or cannot be evaluated here.
+    """
+    folder = Path(sweep.sweep_dir) / "behaviour"
+    datasets: dict[str, TrajectoryDataset] = {}
+    measured = []
+    for index, cell in enumerate(cells):
+        value, seed = cell["penalty_lambda"], cell["seed"]
+        offline = json.loads((Path(cell["run_dir"]) / "final_evaluation.json").read_text())
+        path = offline["setup"]["dataset"]
+        checkpoint, missing = behaviour_checkpoint(sweep.behaviour_policy, path)
+        behaviour = None
+        if checkpoint is not None:
+            if progress is not None:
+                progress({"lambda": value, "seed": seed, "cell": index, "cells": len(cells), "phase": "behaviour"})
+            out = folder / f"{cell_name(value, seed)}.json"
+            config = final_evaluation_config(cell_config(base, sweep, value, seed), sweep, seed, checkpoint, out)
+            behaviour = evaluate_behaviour(config)
+        if path not in datasets:
+            datasets[path] = TrajectoryDataset.open(path, verify=False)
+        measured.append({**cell, "yardstick": cell_yardstick(offline, behaviour, missing, datasets[path])})
+    return measured
+
+
 def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs every (λ, seed) cell (finished ones are read back) on the sweep's backend, then writes the report.
+    """Runs every (λ, seed) cell (finished ones are read back) on the sweep's backend, sets each beside its
+    yardstick (:func:`with_yardsticks`), then writes the report; the returned cells hold their ``yardstick``.
 
     The sweep folder is locked for the whole sweep (:func:`sweep_folder`); each cell's ``train-policy`` run locks
     its own cell folder.
@@ -152,7 +193,7 @@ def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback |
         FolderLockedError: If another process writes into ``sweep_dir``.
     """
     with sweep_folder(sweep, base) as folder:
-        return sweep_result(folder, run_cells(sweep_jobs(sweep, base), sweep, progress))
+        return sweep_result(folder, run_cells(sweep_jobs(sweep, base), sweep, progress), base, sweep, progress)
 
 
 @contextlib.contextmanager
@@ -186,7 +227,19 @@ def sweep_jobs(sweep: SweepConfig, base: MopoConfig) -> list[CellJob]:
     ]
 
 
-def sweep_result(folder: Path, cells: list[dict[str, Any]]) -> dict[str, Any]:
-    """Writes the report of the finished cells' records (in the order of :func:`sweep_jobs`) into ``folder``;
-    returns :func:`run_sweep`'s result."""
+def sweep_result(
+    folder: Path,
+    cells: list[dict[str, Any]],
+    base: MopoConfig,
+    sweep: SweepConfig,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Sets the finished cells' records (in the order of :func:`sweep_jobs`, from any backend) beside their
+    yardsticks (:func:`with_yardsticks`, in this process, after the cells) and writes the report into ``folder``;
+    returns :func:`run_sweep`'s result.
+
+    Raises:
+        ConfigError: If ``sweep.behaviour_policy`` names a file that does not exist or cannot be evaluated here.
+    """
+    cells = with_yardsticks(cells, base, sweep, progress)
     return {"sweep_dir": str(folder), "cells": cells, "report": write_sweep_report(folder, cells)}

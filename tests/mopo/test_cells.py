@@ -98,6 +98,13 @@ def test_a_sweep_equals_the_local_one_and_each_reads_back_the_other(
         records = [json.loads((folder / "cells" / name / "cell.json").read_text()) for folder in (tmp_path, local)]
         theirs, ours = ({k: v for k, v in record.items() if k != "run_dir"} for record in records)
         assert theirs == ours
+    # The yardstick: the behaviour checkpoint evaluated by each cell's own config, in this process after the cells,
+    # into behaviour/, with the local sweep's numbers.
+    for name in CELL_NAMES:
+        theirs, ours = (json.loads((folder / "behaviour" / f"{name}.json").read_text()) for folder in (tmp_path, local))
+        for key in ("simulated", "imagined", "per_start"):
+            assert theirs[key] == ours[key], key
+    assert [u["cell"] for u in updates if u.get("phase") == "behaviour"] == [0, 1]
     first = "queued" if backend == "ray" else "running"
     statuses = {(u["cell"], u["lambda"], u["status"]) for u in updates if "status" in u}
     assert statuses == {(0, 0.0, first), (1, 2.0, first), (0, 0.0, "done"), (1, 2.0, "done")}
@@ -106,12 +113,13 @@ def test_a_sweep_equals_the_local_one_and_each_reads_back_the_other(
 
     # A sweep finished on one backend is read back by the other and vice versa: no cell file is rewritten.
     for folder, other in ((tmp_path, "local"), (local, backend)):
-        before = _mtimes(folder / "cells")
+        before = _mtimes(folder / "cells") | _mtimes(folder / "behaviour")
         again = run_sweep(
             *load_sweep_config(None, [*sweep_overrides(wm_run, folder, "[0.0, 2.0]"), f"backend={other}"])
         )
-        assert _mtimes(folder / "cells") == before
+        assert _mtimes(folder / "cells") | _mtimes(folder / "behaviour") == before  # the yardsticks read back too
         assert [cell["run_dir"] for cell in again["cells"]] == [str(folder / "cells" / n) for n in CELL_NAMES]
+        assert all(cell["yardstick"]["missing"] is None for cell in again["cells"])
 
 
 @pytest.fixture(scope="module")

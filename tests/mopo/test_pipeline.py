@@ -70,18 +70,24 @@ def test_pipeline_end_to_end_and_resume(local_job: tuple[list[str], Path], monke
         assert (out / "report" / name).stat().st_size > 0
     for stage in ("collect", "world_model", "baseline_world_model", "sweep", "pipeline"):
         assert (out / "report" / "configs" / f"{stage}.yaml").exists()
-    # The diagnostics: the behaviour policy evaluated as each cell's policy was (same starts, imagination, λ), and
-    # the reward replay, between the sweep and the timings.
+    # The diagnostics: the behaviour policy evaluated as each cell's policy was (same starts, imagination, λ), by the
+    # sweep for its yardstick and read from there, and the reward replay, between the sweep and the timings.
     sections = ("## MOPO-PPO λ sweep", "## Diagnostics: model or optimizer?", "### Reward replay", "## Time per stage")
     assert [report.index(section) for section in sections] == sorted(report.index(section) for section in sections)
+    assert f"checkpoint `{out / 'collect' / 'ppo_final.pt'}`" in report and "sim − behaviour" in report
+    assert "On the starts whose continuation is complete in the data" in report
     for name in ("lambda_0_seed_0", "lambda_1_seed_0"):
-        behaviour = json.loads((out / "diagnostics" / "behaviour" / f"{name}.json").read_text())
+        behaviour = json.loads((out / "sweep" / "behaviour" / f"{name}.json").read_text())
         offline = json.loads((out / "sweep" / "cells" / name / "final_evaluation.json").read_text())
         assert behaviour["setup"]["policy_metadata"]["kind"] == "behaviour_policy"
         for key in ("start_rows", "eval", "penalty_lambda", "penalty", "world_model"):
             assert behaviour["setup"][key] == offline["setup"][key], key
     diagnostics = json.loads((out / "diagnostics" / "diagnostics.json").read_text())
     assert [pair["penalty_lambda"] for pair in diagnostics["pairs"]] == [0.0, 1.0]
+    assert diagnostics["checkpoint"] == str(out / "collect" / "ppo_final.pt") and diagnostics["missing"] is None
+    for pair, name in zip(diagnostics["pairs"], ("lambda_0_seed_0", "lambda_1_seed_0"), strict=True):  # one seed
+        behaviour = json.loads((out / "sweep" / "behaviour" / f"{name}.json").read_text())
+        assert pair["behaviour"]["simulated_return"] == pytest.approx(behaviour["simulated"]["return_mean"])
     assert diagnostics["reward_replay"]["data_agrees"] is True  # Ant: the total row by row
 
     # A rerun skips every finished stage: no collection, no world-model or policy training.
@@ -127,8 +133,13 @@ def test_the_world_models_and_the_sweep_are_one_grid_with_the_local_numbers(
         if ray is not None:
             ray.shutdown()
     # Both world models and the sweep's cells were cells of one grid; no stage trained anything on its own, and
-    # each sweep cell started after the world model it trains in was done (beside the baseline, here).
-    assert not [info for stage, info in updates if stage in ("world_model", "compare", "sweep")]
+    # each sweep cell started after the world model it trains in was done (beside the baseline, here). The sweep's
+    # yardstick, the behaviour checkpoint evaluated by each cell's config, ran after the grid, in this process.
+    grid = [info for stage, info in updates if stage == "world_models_and_sweep"]
+    yardstick = [info for stage, info in updates if stage == "sweep" and info.get("phase") == "behaviour"]
+    assert [(info["lambda"], info["cell"]) for info in yardstick] == [(0.0, 0), (1.0, 1)]
+    assert [info for stage, info in updates if stage in ("world_model", "compare", "sweep")] == yardstick
+    assert updates.index(("sweep", yardstick[0])) > updates.index(("world_models_and_sweep", grid[-1]))
     cells = [(info.get("variant", info.get("lambda")), info["status"]) for _, info in updates if "status" in info]
     assert sorted(str(name) for name, status in cells if status == "done") == ["0.0", "1.0", "wm", "wm_fixed16"]
     started = "queued" if backend == "ray" else "running"
@@ -140,5 +151,9 @@ def test_the_world_models_and_the_sweep_are_one_grid_with_the_local_numbers(
     assert _csv(out / "sweep" / "sweep.csv", ("run_dir",)) == _csv(local / "sweep" / "sweep.csv", ("run_dir",))
     for name in ("world_model_eval/eval.json", "diagnostics/diagnostics.json", "sweep/cells/lambda_1_seed_0/cell.json"):
         assert _numbers(json.loads((out / name).read_text())) == _numbers(json.loads((local / name).read_text()))
+    for name in ("lambda_0_seed_0", "lambda_1_seed_0"):
+        theirs, ours = (json.loads((run / "sweep" / "behaviour" / f"{name}.json").read_text()) for run in (out, local))
+        assert _numbers({**theirs, "provenance": None}) == _numbers({**ours, "provenance": None})
+    assert "sim − behaviour" in (out / "report" / "report.md").read_text()
     timings = json.loads((out / "timings.json").read_text())
     assert set(timings) == {"collect_s", "world_models_and_sweep_s", "world_model_eval_s", "diagnostics_s"}
