@@ -14,8 +14,9 @@ beside the MOPO-PPO run's keys in one config; everything else configures each ce
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -181,11 +182,24 @@ def with_yardsticks(
 
 
 def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """Runs every (λ, seed) cell (finished ones are read back), sets each beside its yardstick
-    (:func:`with_yardsticks`), then writes the report; the returned cells hold their ``yardstick``.
+    """Runs every (λ, seed) cell (finished ones are read back) on the sweep's backend, sets each beside its
+    yardstick (:func:`with_yardsticks`), then writes the report; the returned cells hold their ``yardstick``.
 
-    The sweep folder is locked for the whole sweep (:class:`~worldmodel.lock.FolderLock`); each cell's
-    ``train-policy`` run locks its own cell folder.
+    The sweep folder is locked for the whole sweep (:func:`sweep_folder`); each cell's ``train-policy`` run locks
+    its own cell folder.
+
+    Raises:
+        ConfigError: If ``world_model`` is empty.
+        FolderLockedError: If another process writes into ``sweep_dir``.
+    """
+    with sweep_folder(sweep, base) as folder:
+        return sweep_result(folder, run_cells(sweep_jobs(sweep, base), sweep, progress), base, sweep, progress)
+
+
+@contextlib.contextmanager
+def sweep_folder(sweep: SweepConfig, base: MopoConfig) -> Iterator[Path]:
+    """Holds ``sweep_dir`` (:class:`~worldmodel.lock.FolderLock`) with the sweep's record ``sweep.json`` written,
+    while its cells run; yields the folder.
 
     Raises:
         ConfigError: If ``world_model`` is empty.
@@ -196,15 +210,36 @@ def run_sweep(sweep: SweepConfig, base: MopoConfig, progress: ProgressCallback |
     folder = Path(sweep.sweep_dir)
     with FolderLock(folder, "sweep"):
         atomic_write_json(folder / "sweep.json", {"sweep": to_dict(sweep), "cell": to_dict(base), **provenance({})})
-        jobs = [
-            CellJob(
-                cell_name(penalty_lambda, seed),
-                {"lambda": penalty_lambda, "seed": seed},
-                (base, sweep, penalty_lambda, seed),
-            )
-            for penalty_lambda in sweep.lambdas
-            for seed in range(sweep.seeds)
-        ]
-        cells = with_yardsticks(run_cells(jobs, run_cell, sweep, progress), base, sweep, progress)
-        report = write_sweep_report(folder, cells)
-    return {"sweep_dir": str(folder), "cells": cells, "report": report}
+        yield folder
+
+
+def sweep_jobs(sweep: SweepConfig, base: MopoConfig) -> list[CellJob]:
+    """The cell engine's jobs of every (λ, seed) cell, λ-major, each named by its folder (:func:`cell_name`)."""
+    return [
+        CellJob(
+            cell_name(penalty_lambda, seed),
+            {"lambda": penalty_lambda, "seed": seed},
+            run_cell,
+            (base, sweep, penalty_lambda, seed),
+        )
+        for penalty_lambda in sweep.lambdas
+        for seed in range(sweep.seeds)
+    ]
+
+
+def sweep_result(
+    folder: Path,
+    cells: list[dict[str, Any]],
+    base: MopoConfig,
+    sweep: SweepConfig,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Sets the finished cells' records (in the order of :func:`sweep_jobs`, from any backend) beside their
+    yardsticks (:func:`with_yardsticks`, in this process, after the cells) and writes the report into ``folder``;
+    returns :func:`run_sweep`'s result.
+
+    Raises:
+        ConfigError: If ``sweep.behaviour_policy`` names a file that does not exist or cannot be evaluated here.
+    """
+    cells = with_yardsticks(cells, base, sweep, progress)
+    return {"sweep_dir": str(folder), "cells": cells, "report": write_sweep_report(folder, cells)}
