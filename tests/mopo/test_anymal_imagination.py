@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import itertools
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from mopo.imagination.data import ImaginationData, load_imagination_data
 from mopo.imagination.env import ImaginationEnv
 from mopo.imagination.events import EventsConfig
 from mopo.imagination.starts import start_rows
+from tests.mopo.test_imagination import assert_a_restored_env_steps_on_exactly
 from worldmodel.base.config import to_dict
 from worldmodel.base.errors import ConfigError
 from worldmodel.base.io import atomic_torch_save
@@ -162,6 +164,15 @@ def test_reset_restarts_the_context_of_those_envs_only(anymal_world_model, anyma
     np.testing.assert_allclose(env.context.air_time[ids].numpy(), expected, atol=1e-6)
 
 
+def test_a_restored_state_carries_the_context_and_its_draws(
+    anymal_world_model, anymal_task, anymal_windows, tmp_path: Path
+) -> None:
+    """Commands, previous actions, air times and the context's generator come back with the state (the episodes are
+    shortened so that resets draw new commands during the check)."""
+    make = functools.partial(make_env, anymal_world_model, anymal_task, anymal_windows, episode_length=3)
+    assert_a_restored_env_steps_on_exactly(make, tmp_path / "state.pt")
+
+
 def test_a_model_without_contact_head_is_refused(anymal_world_model, anymal_task, anymal_windows) -> None:
     blind = copy.deepcopy(anymal_world_model)
     meta = anymal_world_model.meta
@@ -292,6 +303,32 @@ def test_observation_noise_changes_only_the_observation_within_the_task_widths(
     assert (noise.abs() <= widths + 1e-6).all()  # 1e-6: float32 round-off of obs + noise - obs
     assert (noise[:, widths > 0].abs() > 0).all()
     torch.testing.assert_close(noise[:, widths == 0], torch.zeros_like(noise[:, widths == 0]))
+
+
+def test_a_restored_state_carries_the_events_countdowns_and_draws(
+    anymal_world_model, anymal_task, anymal_windows, tmp_path: Path
+) -> None:
+    """The reference's events (configs/anymal/mopo_imagination_reference.yaml) at a tiny scale, with member streams
+    for the pushes: command resampling, pushes and observation noise all fire between the save and the end of the
+    check, and both envs run on alike; the countdowns and the events' generator are part of the state."""
+    events = dict(command_resampling_steps=[1, 3], push_interval_steps=[1, 2], push_velocity=0.5, observation_noise=1.0)
+    make = functools.partial(
+        make_env,
+        _per_head(anymal_world_model),
+        anymal_task,
+        anymal_windows,
+        episode_length=4,
+        seed=5,
+        events=EventsConfig(**events),
+    )
+    assert_a_restored_env_steps_on_exactly(make, tmp_path / "state.pt")
+    env, fresh = make(), make()
+    for _ in range(3):
+        env.step(torch.zeros(env.num_envs, env.num_actions))
+    moved, initial = env.state_dict()["events"], fresh.state_dict()["events"]
+    assert set(moved) == {"command_left", "push_left", "generator"}
+    assert not torch.equal(moved["generator"], initial["generator"])
+    assert not torch.equal(moved["command_left"], initial["command_left"])
 
 
 def test_evaluations_run_the_model_without_training_events(anymal_world_model, anymal_task, anymal_windows) -> None:

@@ -1,17 +1,16 @@
 """A real ``mopo train-policy`` and a real ``mopo sweep`` killed with SIGKILL and rerun: nothing committed lost, every
-iteration logged once, finished cells not retrained, and the numbers of an uninterrupted run where the run promises
-them.
+iteration logged once, finished cells not retrained, and the numbers of an uninterrupted run.
 
-What a resume promises (mopo/policy/train.py): a run killed before its first checkpoint restarts from scratch and ends
-bit equal to an uninterrupted run; a run resumed from a checkpoint at iteration k keeps everything up to k as the
-uninterrupted run wrote it, but its imagined env restarts from fresh histories (drawn with ``seed + k``), so from k on
-it equals a run stopped cleanly at k and resumed (reproducible), not the uninterrupted run (not bit-identical by
-design).
+What a resume promises (mopo/policy/train.py): a run killed before its first checkpoint restarts from scratch; a run
+resumed from a checkpoint at iteration k keeps everything up to k as the uninterrupted run wrote it and, with the
+imagined envs and the generators the checkpoint carries, continues as the uninterrupted run did. Either way it ends bit
+equal to the uninterrupted run.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -157,7 +156,7 @@ def test_train_policy_killed_before_its_first_checkpoint_restarts_to_the_same_nu
         assert_same_state(uninterrupted / name, run_dir / name)
 
 
-def test_train_policy_killed_after_a_checkpoint_keeps_it_and_resumes_reproducibly(
+def test_train_policy_killed_after_a_checkpoint_keeps_it_and_ends_as_an_uninterrupted_run(
     wm_run: Path, uninterrupted: Path, tmp_path: Path
 ) -> None:
     run_dir, log = tmp_path / "run", tmp_path / "log.txt"
@@ -178,16 +177,58 @@ def test_train_policy_killed_after_a_checkpoint_keeps_it_and_resumes_reproducibl
     assert reports == ["iteration_000002.json", "iteration_000004.json"]
     assert not list(run_dir.glob(".*.tmp"))
     assert (run_dir / candidate).read_bytes() == committed  # kept, not redone
-    assert_same_state(uninterrupted / candidate, run_dir / candidate)
-    rows_to_checkpoint = [row for row in numbers(run_dir) if row["step"] <= INTERVAL]
-    assert rows_to_checkpoint == [row for row in numbers(uninterrupted) if row["step"] <= INTERVAL]
+    # Past the checkpoint too: the imagined envs and the generators came back with it.
+    assert numbers(run_dir) == numbers(uninterrupted)
+    assert_same_state(uninterrupted / "checkpoint.pt", run_dir / "checkpoint.pt")
+    for name in ("candidates/iteration_000002.pt", "candidates/iteration_000004.pt"):
+        assert_same_state(uninterrupted / name, run_dir / name)
 
-    # Past the checkpoint: the numbers of a run stopped cleanly at the checkpoint and resumed.
-    reference = tmp_path / "reference"
-    train_policy(load_config(MopoConfig, None, policy_overrides(wm_run, reference, f"iterations={INTERVAL}")))
-    train_policy(load_config(MopoConfig, None, policy_overrides(wm_run, reference)))
-    assert numbers(run_dir) == numbers(reference)
-    assert_same_state(reference / "checkpoint.pt", run_dir / "checkpoint.pt")
+
+EVENTS = [  # the reference's training events (configs/anymal/mopo_imagination_reference.yaml), at the tiny scale
+    "imagination.events.command_resampling_steps=[3,5]",
+    "imagination.events.push_interval_steps=[2,4]",
+    "imagination.events.push_velocity=0.5",
+    "imagination.events.observation_noise=1.0",
+]
+
+
+@pytest.fixture(scope="module")
+def anymal_wm_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny world model on a tiny real ANYmal-D collection (commands to resample, push dims, observation noise)."""
+    config = CollectConfig(
+        task="anymal", num_envs=4, iterations=2, num_steps_per_env=64, max_segment_length=48, tensorboard=False
+    )
+    data = collect(config, tmp_path_factory.mktemp("anymal_collect"))["dataset"]
+    run_dir = tmp_path_factory.mktemp("anymal_wm")
+    Trainer(load_config(TrainConfig, None, [f"data.path={data}", f"run_dir={run_dir}", *TINY_WM])).fit()
+    return run_dir
+
+
+def test_train_policy_with_imagination_events_killed_after_a_checkpoint_ends_as_an_uninterrupted_run(
+    anymal_wm_run: Path, tmp_path: Path
+) -> None:
+    """With commands resampled, pushes and observation noise on, the events' countdowns, their generator and the
+    last (noisy) observation come back with the checkpoint: the resumed run ends bit equal to the uninterrupted."""
+    straight = tmp_path / "straight" / "run"
+    train_policy(load_config(MopoConfig, None, policy_overrides(anymal_wm_run, straight, *EVENTS)))
+    saved = torch.load(straight / "checkpoint.pt", weights_only=True)["infos"]["resume"]["imagination"]
+    assert saved["events"]["command_left"].min() >= 1 and saved["observation"] is not None
+    assert (
+        json.loads((straight / "run.json").read_text())["config"]["imagination"]["events"]["observation_noise"] == 1.0
+    )
+
+    run_dir, log = tmp_path / "run", tmp_path / "log.txt"
+    process = start("train-policy", policy_overrides(anymal_wm_run, run_dir, *EVENTS), log)
+    kill_when(process, lambda: (run_dir / "checkpoint.pt").exists(), "checkpoint", log)
+    done = torch.load(run_dir / "checkpoint.pt", weights_only=True)["infos"]["completed_iterations"]
+    assert done == INTERVAL, f"killed too late: the checkpoint holds {done} iterations, not {INTERVAL}"
+
+    assert main(["train-policy", *policy_overrides(anymal_wm_run, run_dir, *EVENTS)]) == 0
+    assert_complete(run_dir)
+    assert numbers(run_dir) == numbers(straight)
+    assert_same_state(straight / "checkpoint.pt", run_dir / "checkpoint.pt")
+    for name in ("candidates/iteration_000002.pt", "candidates/iteration_000004.pt"):
+        assert_same_state(straight / name, run_dir / name)
 
 
 SWEEP_LAMBDAS = (0.0, 2.0)
