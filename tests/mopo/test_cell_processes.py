@@ -81,7 +81,17 @@ def test_stopping_the_command_ends_its_cells_and_a_rerun_resumes(how: str, tmp_p
     """Ctrl-C reaches the whole process group, as a terminal sends it; ``kill -9`` the command's process alone."""
     command = [sys.executable, "-c", COMMAND, str(tmp_path)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    parent = subprocess.Popen(command, cwd=ROOT, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    # A command started from a terminal takes Ctrl-C; one started under nohup or in a background job inherits
+    # SIGINT ignored (and so would its cells), so the command gets the terminal's disposition back first.
+    parent = subprocess.Popen(
+        command,
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         slow_runs = tmp_path / "slow" / "runs"
         _until(lambda: (tmp_path / "quick" / "cell.json").is_file() and slow_runs.is_file(), 120, "both cells started")
