@@ -40,7 +40,8 @@ atomic_torch_save(path, torch.zeros(10))
 try:
     atomic_torch_save(path, torch.zeros(100_000))
 except OSError as error:
-    print(json.dumps([error.errno, error.filename, sorted(os.listdir(os.path.dirname(path))), len(torch.load(path))]))
+    kept = torch.load(path, weights_only=True)
+    print(json.dumps([error.errno, error.filename, sorted(os.listdir(os.path.dirname(path))), len(kept)]))
 """
 
 
