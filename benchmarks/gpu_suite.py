@@ -11,7 +11,8 @@ script timing both precisions in one run (``--precisions fp32 tf32``: every rati
 output in ``<out>/logs/<step>.log``: ``wm_iterations.py`` (``configs/anymal/wm.yaml`` with fixed-32 truncation for
 ``wm_iterations`` main iterations), ``imagination_throughput.py`` (ANYmal-D's per-head feedback, calm weights),
 ``wm_throughput.py`` (the paper model, ensemble and per-head) and ``ppo_iteration.py`` (``configs/anymal/mopo.yaml``
-in the fp32 world model trained first). Without ``--dataset`` the quick ANYmal-D collection of
+in the fp32 world model trained first, and rsl-rl's PPO on the batched MuJoCo ANYmal-D simulator at the same N; its
+split of each iteration is a second table under the first). Without ``--dataset`` the quick ANYmal-D collection of
 ``configs/anymal/collect.yaml`` is made first (about 100k transitions; the world model's speed does not depend on
 the data's size). A step that fails is a row of the table that says so, the others go on, and the suite then exits
 with 1.
@@ -36,6 +37,13 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
 PRECISIONS = {"TF32 off": "fp32", "TF32 on": "tf32"}
 """The table's precision columns, by the precision names of the scripts' ``--precisions``."""
+PPO_LOOPS = {
+    "imagination": "MOPO-PPO iteration (ANYmal-D)",
+    "simulator": "rsl-rl PPO iteration (batched MuJoCo ANYmal-D)",
+}
+"""The table's row of each loop ``ppo_iteration.py`` times, by its ``env`` column."""
+PPO_OUTSIDE = "outside step, inference, update [%]"
+"""The column of ``ppo_iteration.py`` beside each rate: rollout storage, other collection and logging/other."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +61,7 @@ class Sizes:
     ppo_envs: tuple[int, ...]
     """Imagined envs N of the PPO iteration."""
     ppo_iterations: int
-    """PPO iterations per N (the first is dropped as warm-up)."""
+    """PPO iterations per N and loop (>= 3: the first is dropped as warm-up, the last has no successor to end it)."""
     ppo_steps: int
     """Steps per env of a PPO iteration."""
     wm_iterations: int
@@ -91,7 +99,7 @@ TINY = Sizes(
     train_history=4,
     train_horizons=(2,),
     ppo_envs=(8,),
-    ppo_iterations=2,
+    ppo_iterations=3,
     ppo_steps=4,
     wm_iterations=3,
     wm_warmup=(1, 1),
@@ -236,10 +244,13 @@ def run_suite(sizes: Sizes, out: Path, device: str, threads: int, dataset: str |
     ppo = _script("ppo_iteration.py", *common, "--config", "configs/anymal/mopo.yaml")
     ppo += ["--world-model", str(out / "wm" / "fp32"), "--sizes", *map(str, sizes.ppo_envs)]
     ppo += ["--iterations", str(sizes.ppo_iterations), "--steps", str(sizes.ppo_steps)]
-    rows = _by_precision(suite.run("ppo_iteration", ppo))
-    for n in sizes.ppo_envs:
-        values = {p: _cell(r, {"N": str(n)}, "imagined env-steps/s, whole iteration") for p, r in rows.items()}
-        suite.row("MOPO-PPO iteration (ANYmal-D)", f"N = {n}", "imagined env-steps/s", values)
+    ppo_rows = suite.run("ppo_iteration", ppo)
+    rows = _by_precision(ppo_rows)
+    for env, benchmark in PPO_LOOPS.items():
+        for n in sizes.ppo_envs:
+            match = {"N": str(n), "env": env}
+            values = {p: _cell(r, match, "env-steps/s, whole iteration", PPO_OUTSIDE) for p, r in rows.items()}
+            suite.row(benchmark, f"N = {n}", "env-steps/s, whole iteration (% outside)", values)
 
     record = {
         "sizes": asdict(sizes),
@@ -250,6 +261,7 @@ def run_suite(sizes: Sizes, out: Path, device: str, threads: int, dataset: str |
         "threads": threads,
         "dataset": dataset,
         "table": [{**row, "on / off": _ratio(row)} for row in suite.rows],
+        "ppo_split": ppo_rows or [],
         "steps": suite.steps,
         "failed": sorted(name for name, step in suite.steps.items() if step["exit_code"] != 0),
     }
@@ -282,6 +294,10 @@ def markdown(record: dict[str, Any]) -> str:
             for row in record["table"]
         ],
     ]
+    if record["ppo_split"]:  # the iteration's split as ppo_iteration.py printed it, both loops, every N
+        header = list(record["ppo_split"][0])
+        lines += ["", "PPO iteration split:", "", f"| {' | '.join(header)} |", "|---" * len(header) + "|"]
+        lines += [f"| {' | '.join(row[key] for key in header)} |" for row in record["ppo_split"]]
     if record["failed"]:
         lines += ["", f"Failed steps (logs in logs/): {', '.join(record['failed'])}"]
     return "\n".join(lines) + "\n"

@@ -29,6 +29,7 @@ def test_the_gpu_suite_runs_every_step_at_tiny_sizes(tmp_path: Path) -> None:
         "training (ensemble)",
         "training (per_head)",
         "MOPO-PPO iteration (ANYmal-D)",
+        "rsl-rl PPO iteration (batched MuJoCo ANYmal-D)",
     ]
     for row in record["table"]:  # a number (with its % of peak or GFLOP/s) for both precisions, and their ratio
         off, on = (float(row[precision].split(" (")[0].replace(",", "")) for precision in ("TF32 off", "TF32 on"))
@@ -38,5 +39,10 @@ def test_the_gpu_suite_runs_every_step_at_tiny_sizes(tmp_path: Path) -> None:
     assert set(steps) == {"collect", "world_model", "imagination", "training", "ppo_iteration"}
     for name in ("world_model", "imagination", "training", "ppo_iteration"):  # both precisions timed in one run
         assert {row["precision"] for row in steps[name]["rows"]} == {"fp32", "tf32"}, name
+    split = record["ppo_split"]  # the iteration's split, both loops and precisions, as ppo_iteration.py printed it
+    assert {(row["precision"], row["env"]) for row in split} == {
+        (precision, env) for precision in ("fp32", "tf32") for env in ("imagination", "simulator")
+    }
     table = (tmp_path / "gpu_suite.md").read_text()
     assert "| benchmark | size | unit | TF32 off | TF32 on | on / off |" in table and table in done.stdout
+    assert "| precision | env | N | steps/env | env step [s (%)] |" in table

@@ -63,6 +63,7 @@ from mopo.imagination.config import ImaginationConfig
 from mopo.imagination.data import ImaginationData, load_imagination_data
 from mopo.imagination.env import LOG_PREFIX, ImaginationEnv
 from mopo.imagination.penalty import resolve_penalty
+from mopo.policy.iteration_timing import IterationProfiler
 from mopo.policy.mopo_config import RESUMABLE_CHANGES, MopoConfig, imagination_config
 from mopo.policy.policy_file import export_policy
 from mopo.policy.runner import MOPO_PPO, MopoRunner, RunnerHooks
@@ -159,13 +160,17 @@ def _check_resumable(saved: dict[str, Any], config: MopoConfig, path: Path) -> N
         )
 
 
-def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -> dict[str, Any]:
+def train_policy(
+    config: MopoConfig, progress: ProgressCallback | None = None, profiler: IterationProfiler | None = None
+) -> dict[str, Any]:
     """Trains a MOPO-PPO policy (module docstring); resumes from ``run_dir/checkpoint.pt`` when present.
 
     Args:
         config: The run.
         progress: Called with a dict after every PPO iteration (``iteration``, ``total``, ``imagination/*``,
             ``policy/*``) and after every simulator evaluation (``sim/*``).
+        profiler: Times every iteration's parts (:mod:`mopo.policy.iteration_timing`: the imagined env behind its
+            timed wrapper, the algorithm its timed subclass; ``benchmarks/ppo_iteration.py``); None times nothing.
 
     Returns:
         Summary: ``run_dir``, ``iterations``, ``checkpoint``, ``exports``, ``penalty_lambda``, ``uncertainty``,
@@ -182,11 +187,15 @@ def train_policy(config: MopoConfig, progress: ProgressCallback | None = None) -
     """
     run_dir, checkpoint = _check_run_dir(config)
     with FolderLock(run_dir, "train-policy"):  # one run per folder, from its first write to the export
-        return _train_policy_locked(config, run_dir, checkpoint, progress)
+        return _train_policy_locked(config, run_dir, checkpoint, progress, profiler)
 
 
 def _train_policy_locked(
-    config: MopoConfig, run_dir: Path, checkpoint: Path, progress: ProgressCallback | None
+    config: MopoConfig,
+    run_dir: Path,
+    checkpoint: Path,
+    progress: ProgressCallback | None,
+    profiler: IterationProfiler | None,
 ) -> dict[str, Any]:
     device = resolve_device(config.device)
     previous = _read_checkpoint(checkpoint, config, device)  # before anything is built: a refused file stops at once
@@ -204,9 +213,12 @@ def _train_policy_locked(
     description = describe_run(config, env, world_model.path)
     rsl_dir = run_dir / "rsl_rl" if config.tensorboard else None
 
+    runner_env = stats_env if profiler is None else profiler.wrap_env(stats_env)
     with _console(rsl_dir):
-        train_cfg = runner_config(config, algorithm=MOPO_PPO)
-        runner = MopoRunner(stats_env, train_cfg, log_dir=str(rsl_dir) if rsl_dir else None, device=str(device))
+        train_cfg = runner_config(config, algorithm=MOPO_PPO if profiler is None else profiler.algorithm)
+        runner = MopoRunner(runner_env, train_cfg, log_dir=str(rsl_dir) if rsl_dir else None, device=str(device))
+    if profiler is not None:
+        profiler.attach(runner)
     completed, saved_state = _resume(runner, env, previous, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "run.json", description)
