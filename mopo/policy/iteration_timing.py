@@ -110,6 +110,7 @@ class TimedVecEnv(VecEnvWrapper):
         self.log = IntervalLog(env.device)
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """The wrapped env's ``step``, timed. ``actions``: Shape (N, A)."""
         with self.log.time("env_step"):
             return self.env.step(actions)
 
@@ -128,14 +129,17 @@ class TimedMopoPPO(MopoPPO):
         self.update_listeners.append(self._update_done)
 
     def act(self, obs: TensorDict) -> torch.Tensor:
+        """MopoPPO's ``act``, timed: ``obs`` ``{"policy": (N, O)}`` -> actions (N, A)."""
         with self.log.time("policy_inference"):
             return super().act(obs)
 
     def process_env_step(self, *args: Any, **kwargs: Any) -> Any:
+        """MopoPPO's ``process_env_step``, timed (its arguments and return as the installed rsl-rl has them)."""
         with self.log.time("rollout_storage"):
             return super().process_env_step(*args, **kwargs)
 
     def compute_returns(self, obs: TensorDict) -> None:
+        """MopoPPO's ``compute_returns``, where the update's interval starts."""
         self._update_start = self.log.now()
         super().compute_returns(obs)
 
