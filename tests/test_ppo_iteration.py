@@ -84,5 +84,6 @@ def test_the_split_covers_the_iteration_for_both_loops(anymal_wm: Path) -> None:
         assert sum(share for _, share in parts) == pytest.approx(100, abs=6 * 0.05), row
         outside = sum(parts[i][1] for i in (2, 3, 5))  # rollout storage, other collection, logging/other
         assert float(row["outside step, inference, update [%]"]) == pytest.approx(outside, abs=4 * 0.05), row
+        # N x steps / the unrounded iteration: the printed iteration's rounding, and the rate's own to an integer
         steps_per_second = float(row["env-steps/s, whole iteration"].replace(",", ""))
         assert steps_per_second == pytest.approx(8 * 4 / iteration, rel=0.0005 / iteration + 0.01), row
