@@ -39,8 +39,8 @@ class Rollout:
         terminated: The env terminated within H steps. Shape: (N,) bool.
         native_rewards: The simulator's own reward, when the backend reports it. Shape: (H, N) or None.
         end_cause: Why each env terminated, an index into :data:`mopo.imagination.episodes.END_CAUSES` (the simulator's
-        own
-            rule counts as ``task_terminations``), -1 where it did not. Shape: (N,) int64, or None.
+            own rule counts as ``task_terminations``), -1 where it did not. Shape: (N,) int64, or None.
+        reward_terms: The task's named reward terms of step t, which sum to ``rewards``: name -> (H, N), or None.
     """
 
     states: Tensor
@@ -50,6 +50,7 @@ class Rollout:
     terminated: Tensor
     native_rewards: Tensor | None = None
     end_cause: Tensor | None = None
+    reward_terms: dict[str, Tensor] | None = None
 
     @property
     def lengths(self) -> Tensor:
@@ -60,6 +61,11 @@ class Rollout:
         """Sum over taken steps of ``reward - penalty(u)`` (no penalty when None), (N,)."""
         rewards = self.rewards if penalty is None else self.rewards - penalty(self.uncertainty)
         return (rewards * self.alive).sum(dim=0)
+
+    def term_returns(self) -> dict[str, float]:
+        """Each reward term summed over the taken steps, mean over the envs (empty without terms)."""
+        terms = self.reward_terms or {}
+        return {name: float((value * self.alive).sum(dim=0).mean()) for name, value in terms.items()}
 
 
 @dataclass
@@ -122,6 +128,7 @@ def compare(
             "relative": float(
                 (imagined_returns - simulated_returns).mean() / simulated_returns.abs().mean().clamp(min=1e-8)
             ),
+            "by_term": _gap_by_term(imagined, simulated),
         },
         state_rmse=_state_rmse(imagined, simulated, normalizer, task),
         per_start={
@@ -137,6 +144,13 @@ def compare(
     )
 
 
+def _gap_by_term(imagined: Rollout, simulated: Rollout) -> dict[str, float]:
+    """Imagined minus simulated return of each reward term the two sides share. The terms sum to the return, so
+    these sum to ``gap["return"]``: they say which part of the reward the world model over- or under-predicts."""
+    imagined_terms, simulated_terms = imagined.term_returns(), simulated.term_returns()
+    return {name: imagined_terms[name] - simulated_terms[name] for name in imagined_terms if name in simulated_terms}
+
+
 def _side_summary(rollout: Rollout, penalty: UncertaintyPenalty | None) -> dict[str, Any]:
     """Return, length, termination and reward per step of one side; with ``penalty`` (the imagined side) also the
     penalized return and ``u`` (mean, per step, estimator and units)."""
@@ -149,6 +163,7 @@ def _side_summary(rollout: Rollout, penalty: UncertaintyPenalty | None) -> dict[
         "terminated_fraction": float(rollout.terminated.float().mean()),
         "terminations_by_cause": _terminations_by_cause(rollout),
         "reward_per_step": float((rollout.rewards * rollout.alive).sum() / steps.clamp(min=1)),
+        "term_returns": rollout.term_returns(),
     }
     if penalty is not None:
         summary["penalized_return_mean"] = float(rollout.returns(penalty).mean())

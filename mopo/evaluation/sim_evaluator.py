@@ -205,6 +205,7 @@ class SimEvaluator:
         uncertainty = torch.zeros(horizon, count, device=self.device)
         alive = torch.zeros(horizon, count, dtype=torch.bool, device=self.device)
         native: list[Tensor] = []
+        terms: dict[str, Tensor] = {}
         running = torch.ones(count, dtype=torch.bool, device=self.device)
         end_cause = torch.full((count,), -1, dtype=torch.long, device=self.device)
         for t in range(horizon):
@@ -218,7 +219,9 @@ class SimEvaluator:
             step = backend.step(action)
             next_state = step.next_state.to(self.device)
             contacts = None if step.contacts is None else step.contacts.to(self.device)
-            rewards[t], _ = task.reward(state, action, next_state, context=context, contacts=contacts)
+            rewards[t], step_terms = task.reward(state, action, next_state, context=context, contacts=contacts)
+            for name, value in step_terms.items():
+                terms.setdefault(name, torch.zeros(horizon, count, device=self.device))[t] = value
             task.advance_context(context, action, contacts, generator)
             uncertainty[t] = step.uncertainty.to(self.device)
             alive[t] = running
@@ -238,6 +241,7 @@ class SimEvaluator:
             terminated=~running,
             native_rewards=torch.stack(native) if len(native) == horizon else None,
             end_cause=end_cause,
+            reward_terms=terms,
         )
 
     def evaluate(self, policy: Policy) -> EvaluationResult:

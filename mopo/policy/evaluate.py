@@ -152,8 +152,8 @@ def _is_torchscript(path: Path) -> bool:
 
 def evaluation_table(report: dict[str, Any]) -> str:
     """The short Markdown table of an evaluation report: imagined and simulated return (with the penalty on the
-    imagined side), their gap, episode lengths, terminations and reward per step, then the data's own continuation
-    of the behaviour policy from the same starts."""
+    imagined side), their gap, episode lengths, terminations and reward per step, the gap split by reward term,
+    then the data's own continuation of the behaviour policy from the same starts."""
     setup, imagined, simulated = report["setup"], report["imagined"], report["simulated"]
     kind = (setup.get("policy_metadata") or {}).get("kind", "policy")
     columns = ("return_mean", "penalized_return_mean", "episode_length_mean", "terminated_fraction", "reward_per_step")
@@ -172,6 +172,7 @@ def evaluation_table(report: dict[str, Any]) -> str:
         f"Gap imagined − simulated: {table_number(report['gap']['return'])} "
         f"(with the penalty {table_number(report['gap']['penalized_return'])}).",
     ]
+    lines += _term_table(report)
     at_starts = (report.get("behaviour") or {}).get("at_starts") or {}
     if at_starts.get("return_at_starts") is not None:
         lines.append(
@@ -179,6 +180,26 @@ def evaluation_table(report: dict[str, Any]) -> str:
             f"({at_starts['complete_starts']} of {at_starts['starts']} starts complete)."
         )
     return "\n".join([*lines, ""])
+
+
+def _term_table(report: dict[str, Any]) -> list[str]:
+    """The return of each reward term on both sides and its gap, largest gap first: which part of the reward the
+    world model over-predicts for this policy (the gaps sum to the return gap); nothing for a report without terms."""
+    gaps = report["gap"].get("by_term") or {}
+    if not gaps:
+        return []
+    imagined, simulated = report["imagined"]["term_returns"], report["simulated"]["term_returns"]
+    order = sorted(gaps, key=lambda name: -abs(gaps[name] or 0.0))
+    return [
+        "",
+        "| reward term | imagined | simulated | imagined − simulated |",
+        "|---|---|---|---|",
+        *[
+            f"| {name} | {table_number(imagined[name])} | {table_number(simulated[name])} "
+            f"| {table_number(gaps[name])} |"
+            for name in order
+        ],
+    ]
 
 
 def table_number(value: float | None) -> str:

@@ -211,6 +211,24 @@ def test_oracle_gap_is_zero_for_anymal(anymal_world_model, anymal_data, anymal_t
     assert result.gap["return"] == pytest.approx(0.0, abs=1e-5 * max(abs(result.simulated["return_mean"]), 1.0))
     assert result.state_rmse["mean"] == pytest.approx(0.0, abs=1e-6)
     assert "native_return_mean" not in result.simulated  # the simulator's own commands are not the evaluator's
+    terms = result.gap["by_term"]
+    assert set(terms) == set(result.simulated["term_returns"]) and len(terms) == 10  # Isaac Lab's ten terms
+    assert max(abs(value) for value in terms.values()) <= 1e-5 * max(abs(result.simulated["return_mean"]), 1.0)
+
+
+def test_the_gap_splits_into_the_reward_terms(anymal_world_model, anymal_data, anymal_task) -> None:
+    """In a world model the per-term gaps are not all zero, and they add up to the return gap (the terms sum to the
+    reward step by step, so only float rounding separates the two sums)."""
+    config = SimEvalConfig(num_starts=4, horizon=12, seed=1)
+    imagination = ImaginationConfig(history=HISTORY, device="cpu", termination="either")
+    evaluator = SimEvaluator.from_world_model(config, imagination, anymal_world_model, anymal_data, anymal_task)
+    result = evaluator.evaluate(RecordingPolicy(anymal_task.observation_dim, anymal_task.action_dim))
+    evaluator.close()
+    terms = result.gap["by_term"]
+    assert sum(terms.values()) == pytest.approx(result.gap["return"], rel=1e-4, abs=1e-6)
+    assert max(abs(value) for value in terms.values()) > 1e-6
+    for side in (result.imagined, result.simulated):
+        assert sum(side["term_returns"].values()) == pytest.approx(side["return_mean"], rel=1e-4, abs=1e-6)
 
 
 def test_both_sides_see_the_same_commands(anymal_world_model, anymal_data, anymal_task) -> None:
