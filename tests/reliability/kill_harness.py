@@ -1,0 +1,425 @@
+"""Kills anywhere: a real command SIGKILLed at seeded random moments, rerun until it finishes, its artifacts compared
+with those of an uninterrupted run (issue 21, item 2).
+
+A command is described by its arguments and its :class:`Phase` list: what it does in order (set-up, training, after
+a checkpoint, final evaluation, export, ...), each with a test on its output folder that says the phase was reached
+(a metrics row, a checkpoint, a report, an export written by this run: :func:`fresh`, so that what a killed run
+left does not count for its rerun). :func:`time_phases` runs the command uninterrupted,
+polling those tests every 2 ms, and measures how many CPU seconds of the command each phase lasts (CPU time, so that
+a loaded machine does not move the kill points). :func:`kill_plan` draws the kill points from a seed: ``kills``
+points spread over the phases in their order, each a phase and a delay drawn uniformly within that phase's CPU
+seconds. :func:`run_with_kills` then starts the command, waits until it reached the planned phase (or a later one:
+a rerun that resumed past it) and used the delay's CPU time, SIGKILLs it, starts it again (it resumes from what it
+left), and so on for every point, and finally lets it finish.
+Where a kill really landed is read off the process itself: just before the SIGKILL a SIGUSR1 makes it dump its
+Python stack (:mod:`faulthandler`, a C-level handler; the process goes on), and the command's :data:`Classify`
+names the phase from the functions on it (``_export_selected``: the export; ``evaluate_policy``: a sweep cell's
+final evaluation). A rerun that fails (any exit but 0 or the kill) fails the test.
+
+Both runs write into the same folder path (the uninterrupted one is moved aside before the killed one starts), so
+the paths recorded inside the artifacts are the same and :func:`differences` compares them as they are: tensors of
+``torch.save`` files bit for bit, JSON, JSONL, CSV and Markdown as parsed values, anything else byte for byte, with
+the wall-clock values (timings, creation times) left out by name (:data:`WALL_CLOCK_KEYS`, :class:`Rules`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import random
+import re
+import signal
+import time
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from tests.reliability.launcher import Launcher
+from worldmodel.base.safe_load import load_weights_only
+
+POLL_SECONDS = 0.002
+ENDED_BY_THE_STACK_REQUEST = (-signal.SIGUSR1, -signal.SIGSEGV)
+"""How a process may end on the SIGUSR1 that asks for its stack, just before the SIGKILL: at its exit, after all its
+work, when faulthandler is gone and the signal's default action ends it; or, rarely (once in the first hundred-odd
+dumps, in the tokenizer loop of the ONNX exporter), when the dump reads a frame the interpreter is changing
+(:mod:`faulthandler` reads frames from a signal handler) and faults. Either is the process ending at that moment
+with no Python code run: a kill like the SIGKILL."""
+FAULTED = "unknown (its stack dump faulted)"
+"""The phase of a kill whose stack dump faulted (:data:`ENDED_BY_THE_STACK_REQUEST`)."""
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+"""Units of the CPU times in ``/proc/<pid>/stat`` per second (100 on Linux: 10 ms steps)."""
+RUN_TIMEOUT = 600.0
+"""Seconds one run of a tiny command may take on a loaded 2-core machine."""
+WALL_CLOCK_KEYS = re.compile(r"^(created|timings)$|(_time_s|_seconds|(^|_)wall_s)$")
+"""Keys (JSON, JSONL, CSV columns, plain data in ``torch.save`` files) whose values are wall-clock readings: when a
+file was made (``provenance.created``), how long an iteration, a run or the stages took (``policy/update_time_s``,
+``counters.elapsed_seconds``, a comparison cell's ``wall_s`` and ``reach_wall_s``, the pipeline summary's
+``timings``). Two uninterrupted runs differ in these and nowhere else."""
+WALL_CLOCK_COLUMNS = re.compile(r"\bwall\b|\bseconds\b")
+"""Headers of Markdown table columns that hold wall-clock readings (``total wall [s]``, the pipeline report's
+``seconds`` per stage)."""
+UNCOMPARED = (".lock",)
+"""Files that are no artifact: the lock file of a run that holds the folder."""
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One stretch of a command's run.
+
+    Attributes:
+        name: What the command does in it (``export``).
+        reached: ``reached(folder, since)``: True once the output folder shows the phase began in the run started
+            at ``since`` (a file written at its start, :func:`fresh`).
+    """
+
+    name: str
+    reached: Callable[[Path, int], bool]
+
+
+Classify = Callable[[list[str], Path], str]
+"""``classify(frames, folder) -> phase``: where a kill landed, from the function names on the killed process's stack
+(innermost first, :func:`command_frames`) and its output folder."""
+
+
+@dataclass(frozen=True)
+class KillPoint:
+    """Where a planned kill falls: ``delay`` CPU seconds of the command after the folder shows the ``phase``-th phase
+    (or a later one) began."""
+
+    phase: int
+    delay: float
+
+
+@dataclass
+class KillRecord:
+    """What :func:`run_with_kills` did: the phase each kill landed in, the runs started."""
+
+    landed: list[str] = field(default_factory=list)
+    """The phase each SIGKILL landed in, by its stack (one entry per kill of a live process)."""
+    runs: int = 0
+    """Runs started, the last one (which finished) included."""
+    missed: list[KillPoint] = field(default_factory=list)
+    """Planned points not used: the run finished before reaching the first of them (its phase was shorter than the
+    delay, or passed between two polls)."""
+
+
+@dataclass(frozen=True)
+class Rules:
+    """What :func:`differences` leaves out beside :data:`WALL_CLOCK_KEYS` and :data:`WALL_CLOCK_COLUMNS`, each entry
+    with the reason why.
+
+    Attributes:
+        files: Patterns (``Path.match``, from the right: a name matches at any depth) of files compared by neither
+            content nor presence, with the reason.
+        lines: Regexes of Markdown lines left out (a creation time), with the reason.
+        keys: Regexes of keys left out of JSON, JSONL, CSV and ``torch.save`` files, with the reason.
+    """
+
+    files: dict[str, str] = field(default_factory=dict)
+    lines: dict[str, str] = field(default_factory=dict)
+    keys: dict[str, str] = field(default_factory=dict)
+
+
+def fresh(path: Path, since: int) -> bool:
+    """``path`` exists and was last changed at or after ``since`` (ns, the file clock's: :func:`start_time`); a
+    folder changes when a file is made, renamed into it or removed."""
+    try:
+        return path.stat().st_mtime_ns >= since
+    except FileNotFoundError:
+        return False
+
+
+def start_time(marker: Path) -> int:
+    """Now, on the clock file times are stamped with (the kernel's coarse clock, a few ms behind ``time.time_ns``):
+    the time a file ``marker`` touched now gets."""
+    marker.touch()
+    return marker.stat().st_mtime_ns
+
+
+def last_phase(phases: tuple[Phase, ...], folder: Path, since: int) -> int:
+    """Index of the last phase the folder shows begun in the run started at ``since`` (the first phase, 0, always)."""
+    return max([0, *(index for index, phase in enumerate(phases) if phase.reached(folder, since))])
+
+
+def time_phases(launcher: Launcher, args: list[str], phases: tuple[Phase, ...], folder: Path, log: Path) -> list[float]:
+    """Runs the command uninterrupted, polling the phases; returns how many CPU seconds of the command each lasted
+    (the first from the start, the last until the exit). CPU time, not wall time: a loaded machine stretches the
+    wall time of the same work, and the killed runs go on another day's load. A phase passed within one poll lasts 0.
+
+    Raises:
+        AssertionError: If the run does not exit 0 (its log's tail in the message).
+    """
+    began = [0.0] * len(phases)
+    deadline, before, since = (
+        time.monotonic() + RUN_TIMEOUT,
+        launcher.cpu_seconds,
+        start_time(log.with_suffix(".start")),
+    )
+    pid = launcher.start(args, log)
+    seen, now = 0, 0.0
+    while (code := launcher.returncode(pid)) is None:
+        now = process_cpu_seconds(pid) or now
+        reached = last_phase(phases, folder, since)
+        for index in range(seen + 1, reached + 1):
+            began[index] = now
+        seen = max(seen, reached)
+        assert time.monotonic() < deadline, f"the uninterrupted run took over {RUN_TIMEOUT} s"
+        time.sleep(POLL_SECONDS)
+    end = launcher.cpu_seconds - before  # the reaped process's own total
+    assert code == 0, f"the uninterrupted run exited {code}: {_tail(log)}"
+    for index in range(seen + 1, len(phases)):  # phases it passed between the last poll and the exit
+        began[index] = end
+    return [max(0.0, later - earlier) for earlier, later in zip(began, [*began[1:], end], strict=True)]
+
+
+def process_cpu_seconds(pid: int) -> float | None:
+    """CPU seconds (user and system) the process used so far, from ``/proc/<pid>/stat``; None once it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    fields = stat[stat.rindex(")") + 2 :].split()  # after the command name, which may hold spaces
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime and stime, fields 14 and 15
+
+
+def kill_plan(durations: list[float], kills: int, seed: int) -> list[KillPoint]:
+    """``kills`` points spread evenly over the phases in their order (each phase gets ``kills / len(durations)``,
+    earlier phases the remainder), each at a delay drawn uniformly within its phase's measured CPU seconds."""
+    rng = random.Random(seed)
+    phases = len(durations)
+    return [
+        KillPoint(phase, rng.uniform(0.0, durations[phase]))
+        for phase in (point * phases // kills for point in range(kills))
+    ]
+
+
+def run_with_kills(
+    launcher: Launcher,
+    args: list[str],
+    phases: tuple[Phase, ...],
+    classify: Classify,
+    folder: Path,
+    plan: list[KillPoint],
+    log: Path,
+) -> KillRecord:
+    """Runs the command once per kill point, SIGKILLs it there, and finally lets it finish (module docstring).
+
+    Raises:
+        AssertionError: If a run fails (an exit other than 0 or the kill's), or one runs past its timeout.
+    """
+    record = KillRecord()
+    stacks = log.with_suffix(".stacks")
+    for index, point in enumerate(plan):
+        record.runs += 1
+        since = start_time(log.with_suffix(".start"))
+        pid = launcher.start(args, log, stacks)
+        code = _wait_for_phase(launcher, pid, phases, point.phase, folder, since)
+        if code is None:
+            code = _wait_for_cpu(launcher, pid, (process_cpu_seconds(pid) or 0.0) + point.delay)
+        if code is None:
+            frames = _stack(pid, stacks)
+            os.kill(pid, signal.SIGKILL)  # a process that ended meanwhile is a zombie until polled: no PID reuse
+            code = launcher.wait(pid, 30.0)
+            if code in (-signal.SIGKILL, *ENDED_BY_THE_STACK_REQUEST):
+                faulted = code == -signal.SIGSEGV  # its dump is not to be trusted
+                record.landed.append(FAULTED if faulted else classify(frames, folder))
+                continue
+        assert code == 0, f"run {record.runs} exited {code} before its kill point {point}: {_tail(log)}"
+        record.missed = plan[index:]  # it finished: nothing left to kill
+        return record
+    record.runs += 1
+    pid = launcher.start(args, log)
+    code = launcher.wait(pid, RUN_TIMEOUT)
+    assert code == 0, f"the last run, after {len(record.landed)} kills, exited {code}: {_tail(log)}"
+    return record
+
+
+def _stack(pid: int, stacks: Path) -> list[str]:
+    """The function names on the stack of the process's command thread, innermost first, from the dump a SIGUSR1
+    makes it write (tests/reliability/launcher.py); empty if it wrote none within a second."""
+    before = stacks.stat().st_size if stacks.exists() else 0
+    os.kill(pid, signal.SIGUSR1)
+    deadline, size, steady = time.monotonic() + 1.0, before, 0
+    while time.monotonic() < deadline and steady < 5:  # written at once; 5 polls without growth: complete
+        time.sleep(POLL_SECONDS)
+        current = stacks.stat().st_size if stacks.exists() else 0
+        steady = steady + 1 if current == size and current > before else 0
+        size = current
+    with stacks.open() as file:
+        file.seek(before)
+        return command_frames(file.read())
+
+
+def command_frames(dump: str) -> list[str]:
+    """Function names of the thread that runs the command (its stack holds ``mopo/cli/main.py``), innermost first, from
+    a :mod:`faulthandler` dump of all threads."""
+    for thread in re.split(r"\n(?=(?:Current thread|Thread) 0x)", dump.strip()):
+        if "mopo/cli/main.py" in thread:
+            return re.findall(r"line \d+ in (\S+)", thread)
+    return []
+
+
+def innermost(frames: list[str], *names: str) -> str | None:
+    """The first of ``names`` met walking ``frames`` from the innermost out; None if none is on the stack."""
+    for frame in frames:
+        if frame in names:
+            return frame
+    return None
+
+
+def _wait_for_phase(
+    launcher: Launcher, pid: int, phases: tuple[Phase, ...], phase: int, folder: Path, since: int
+) -> int | None:
+    """Polls until the folder shows the ``phase``-th phase or a later one began; returns None then, or the exit code
+    if the run ended first."""
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while last_phase(phases, folder, since) < phase:
+        code = launcher.returncode(pid)
+        if code is not None:
+            return code
+        assert time.monotonic() < deadline, f"no {phases[phase].name} after {RUN_TIMEOUT} s"
+        time.sleep(POLL_SECONDS)
+    return None
+
+
+def _wait_for_cpu(launcher: Launcher, pid: int, cpu_seconds: float) -> int | None:
+    """Polls until the process used ``cpu_seconds`` of CPU; returns None then, or its exit code if it ended first."""
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while (code := launcher.returncode(pid)) is None:
+        used = process_cpu_seconds(pid)
+        if used is not None and used >= cpu_seconds:
+            return None
+        assert time.monotonic() < deadline, f"process {pid} used under {cpu_seconds:.1f} CPU s in {RUN_TIMEOUT} s"
+        time.sleep(POLL_SECONDS)
+    return code
+
+
+def _tail(log: Path) -> str:
+    return log.read_text(errors="replace")[-3000:] if log.exists() else "(no log)"
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# comparing two runs' folders
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def differences(reference: Path, folder: Path, rules: Rules) -> list[str]:
+    """What differs between two output folders (module docstring), one line per difference; empty when they agree."""
+    left, right = _files(reference, rules), _files(folder, rules)
+    found = [f"only in the uninterrupted run: {name}" for name in sorted(left - right)]
+    found += [f"only in the killed run: {name}" for name in sorted(right - left)]
+    for name in sorted(left & right):
+        found += [f"{name}: {line}" for line in _compare(reference / name, folder / name, rules)]
+    return found
+
+
+def _files(folder: Path, rules: Rules) -> set[str]:
+    names = {str(path.relative_to(folder)) for path in folder.rglob("*") if path.is_file()}
+    return {
+        name
+        for name in names
+        if Path(name).name not in UNCOMPARED and not any(Path(name).match(glob) for glob in rules.files)
+    }
+
+
+def _compare(left: Path, right: Path, rules: Rules) -> list[str]:
+    suffix = left.suffix
+    if suffix == ".md":
+        return _compare_values(*(_markdown(p.read_text(), rules) for p in (left, right)))
+    if suffix in (".json", ".jsonl", ".csv") or (suffix == ".pt" and _is_pickle(left)):
+        keys = re.compile("|".join([WALL_CLOCK_KEYS.pattern, *rules.keys]))
+        return _compare_values(*(_without(_read(p), keys) for p in (left, right)))
+    return [] if left.read_bytes() == right.read_bytes() else ["the bytes differ"]
+
+
+def _read(path: Path) -> Any:
+    """A JSON, JSONL (a list of rows), CSV (a list of rows) or ``torch.save`` file's content."""
+    if path.suffix == ".json":
+        return json.loads(path.read_text())
+    if path.suffix == ".jsonl":
+        return [json.loads(line) for line in path.read_text().splitlines()]
+    if path.suffix == ".csv":
+        return list(csv.DictReader(io.StringIO(path.read_text())))
+    return load_weights_only(path, "artifact", "the command")
+
+
+def _markdown(text: str, rules: Rules) -> list[str]:
+    """The lines of a Markdown file without those of ``rules.lines``, table rows without their wall-clock columns
+    (:data:`WALL_CLOCK_COLUMNS`, by the header of their table)."""
+    kept: list[str] = []
+    dropped: set[int] | None = None  # the columns dropped from the rows of the current table; None: not in one
+    for line in text.splitlines():
+        if any(re.search(pattern, line) for pattern in rules.lines):
+            continue
+        if not line.startswith("|"):
+            kept.append(line)
+            dropped = None
+            continue
+        cells = line.strip().strip("|").split("|")
+        if dropped is None:  # the header row
+            dropped = {i for i, cell in enumerate(cells) if WALL_CLOCK_COLUMNS.search(cell)}
+        kept.append("|".join(cell for i, cell in enumerate(cells) if i not in dropped))
+    return kept
+
+
+def _is_pickle(path: Path) -> bool:
+    """A ``torch.save`` file rather than a TorchScript archive (whose zip holds code/ and constants.pkl)."""
+    with zipfile.ZipFile(path) as archive:
+        return not any(name.endswith("constants.pkl") for name in archive.namelist())
+
+
+def _without(value: Any, keys: re.Pattern[str]) -> Any:
+    """``value`` (nested dicts and lists) without the entries whose key matches ``keys``."""
+    if isinstance(value, dict):
+        return {k: _without(v, keys) for k, v in value.items() if not keys.search(str(k))}
+    if isinstance(value, list | tuple):
+        return [_without(item, keys) for item in value]
+    return value
+
+
+def _compare_values(left: Any, right: Any, where: str = "") -> list[str]:
+    """Where two nested values differ: tensors bit for bit (dtype and shape too), everything else by ``==``."""
+    if isinstance(left, torch.Tensor) or isinstance(right, torch.Tensor):
+        same = (
+            isinstance(left, torch.Tensor)
+            and isinstance(right, torch.Tensor)
+            and left.dtype == right.dtype
+            and left.shape == right.shape
+            and torch.equal(_bits(left), _bits(right))
+        )
+        return [] if same else [f"{where or 'tensor'}: the tensors differ"]
+    if isinstance(left, dict) and isinstance(right, dict):
+        if left.keys() != right.keys():
+            return [f"{where}: keys {sorted(map(str, left.keys() ^ right.keys()))} in one only"]
+        return [line for key in left for line in _compare_values(left[key], right[key], f"{where}.{key}")]
+    if isinstance(left, list) and isinstance(right, list):
+        if len(left) != len(right):
+            return [f"{where}: {len(left)} items against {len(right)}"]
+        return [
+            line
+            for i, (a, b) in enumerate(zip(left, right, strict=True))
+            for line in _compare_values(a, b, f"{where}[{i}]")
+        ]
+    return [] if _same(left, right) else [f"{where}: {_short(left)} against {_short(right)}"]
+
+
+def _bits(tensor: torch.Tensor) -> torch.Tensor:
+    """The tensor's bytes (NaN equals NaN of the same bits, -0.0 differs from 0.0)."""
+    return tensor.detach().cpu().contiguous().reshape(-1).view(torch.uint8)
+
+
+def _same(left: Any, right: Any) -> bool:
+    if isinstance(left, float) and isinstance(right, float) and left != left and right != right:
+        return True  # NaN written by both (an empty mean)
+    return left == right
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) < 80 else text[:77] + "..."

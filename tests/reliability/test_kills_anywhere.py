@@ -1,0 +1,481 @@
+"""Kills anywhere (issue 21, item 2): real ``train-wm``, ``train-policy``, ``sweep`` and ``pipeline`` runs SIGKILLed at
+seeded random moments of every phase (set-up, training, checkpoints, final evaluations, exports, reports), rerun
+until they finish, end with the artifacts of an uninterrupted run (tests/reliability/kill_harness.py): the same
+tensors bit for bit, the same metric rows, reports, tables and exports, wall-clock readings aside. A Ray worker
+killed mid-cell is retried and the sweep gives the same CSV; a second ``train-policy`` on a folder in use is refused.
+
+Kill points per command: ``MOPO_KILLS`` (default :data:`DEFAULT_KILLS`, what CI runs), drawn from ``MOPO_KILL_SEED``
+(default 0). With ``MOPO_KILL_REPORT=<file>`` each test appends its tally as a JSON line (RELIABILITY.md's table).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import resource
+import shutil
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from mopo.experiments.sweep import load_sweep_config, run_sweep
+from tests.mopo.test_pipeline import _tiny_pipeline
+from tests.reliability.kill_harness import (
+    Classify,
+    KillPoint,
+    KillRecord,
+    Phase,
+    Rules,
+    differences,
+    fresh,
+    innermost,
+    kill_plan,
+    run_with_kills,
+    time_phases,
+)
+from tests.reliability.launcher import ROOT, Launcher
+from tests.reliability.test_interrupted_policy import iteration_steps, policy_overrides, sweep_overrides, wm_run
+from tests.worldmodel.test_trainer import TINY
+
+__all__ = ["wm_run"]  # the module fixture: a tiny world model on a tiny real Ant collection
+
+DEFAULT_KILLS = {"train-wm": 5, "train-policy": 4, "sweep": 2, "pipeline": 0}
+"""Kill points per command in the default run (CI, about 90 CPU seconds in all); ``MOPO_KILLS=20`` gives every
+command 20. The pipeline's (0: skipped) cost a minute and a half of CPU for its uninterrupted run and one killed
+one; each stage is a command killed here, and ``MOPO_KILLS`` runs it."""
+SEED = int(os.environ.get("MOPO_KILL_SEED", "0"))
+SERIES = 5
+"""Killed runs per command at most: a run that finishes before its last kill points leaves them to a new run."""
+
+
+def kills_for(command: str) -> int:
+    """The kill points of ``command``'s test (skipped at 0)."""
+    kills = int(os.environ.get("MOPO_KILLS", DEFAULT_KILLS[command]))
+    if kills == 0:
+        pytest.skip(f"{command}: no kill points in the default run; MOPO_KILLS=20 runs it (RELIABILITY.md)")
+    return kills
+
+
+@pytest.fixture(scope="module")
+def launcher(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Launcher]:
+    server = Launcher(tmp_path_factory.mktemp("launcher") / "server.log")
+    yield server
+    server.close()
+
+
+def has_rows(path: Path, rows: int = 1, marker: str = "") -> bool:
+    """``path`` holds at least ``rows`` complete JSONL rows (containing ``marker``)."""
+    try:
+        lines = path.read_text().split("\n")[:-1]  # a row being written has no newline yet
+    except FileNotFoundError:
+        return False
+    return sum(marker in line for line in lines) >= rows
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command run into ``folder``: its arguments, the phases its kills are planned over and how a kill's stack
+    names the phase it landed in (kill_harness.Phase, kill_harness.Classify)."""
+
+    name: str
+    args: list[str]
+    phases: tuple[Phase, ...]
+    classify: Classify
+    folder: Path
+    rules: Rules = field(default_factory=Rules)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# train-wm
+# ----------------------------------------------------------------------------------------------------------------
+
+WM_ITERATIONS = 8
+WM_ARGS = [*TINY, f"truncation.iterations={WM_ITERATIONS}", "log.checkpoint_interval=3", "torch_threads=1"]
+WM_PHASES = (
+    Phase("set-up", lambda run, since: True),
+    Phase("training", lambda run, since: fresh(run / "metrics.jsonl", since)),  # opened as training starts
+    Phase("after a checkpoint", lambda run, since: fresh(run / "checkpoint.pt", since)),
+    Phase(
+        "final checkpoint and calibration",
+        lambda run, since: fresh(run / "metrics.jsonl", since) and has_rows(run / "metrics.jsonl", WM_ITERATIONS),
+    ),
+)
+
+
+def classify_train_wm(frames: list[str], run: Path) -> str:
+    found = innermost(frames, "write_calibration", "save_checkpoint", "train_iteration", "_run_train_wm")
+    final = has_rows(run / "metrics.jsonl", WM_ITERATIONS)
+    return {
+        "write_calibration": "calibration",
+        "save_checkpoint": "final checkpoint" if final else "checkpoint",
+        "train_iteration": "training",
+        "_run_train_wm": "set-up or resume",
+        None: "start-up or exit",
+    }[found]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# train-policy (and the sweep cells)
+# ----------------------------------------------------------------------------------------------------------------
+
+POLICY_ITERATIONS = 4  # test_interrupted_policy.POLICY: evaluations, candidates and checkpoints at 2 and 4
+ROW = "policy/loss_surrogate"  # in every iteration row, in no evaluation row
+
+
+def policy_phases(run: Path = Path(), prefix: str = "") -> tuple[Phase, ...]:
+    """The phases of one ``train-policy`` run in the folder's ``run`` (a sweep cell's too), named with ``prefix``."""
+
+    def last_row(out: Path, since: int) -> bool:
+        metrics = out / run / "metrics.jsonl"
+        return fresh(metrics, since) and has_rows(metrics, POLICY_ITERATIONS, ROW)
+
+    return (
+        Phase(f"{prefix}training", lambda out, since: fresh(out / run / "metrics.jsonl", since)),
+        Phase(f"{prefix}after a checkpoint", lambda out, since: fresh(out / run / "checkpoint.pt", since)),
+        Phase(f"{prefix}final evaluation", last_row),
+        Phase(f"{prefix}export", lambda out, since: fresh(out / run / "selection.json", since)),  # written first
+    )
+
+
+def policy_stage(frames: list[str], run: Path) -> str | None:
+    """Where in ``train_policy`` (mopo/policy/train.py) the stack is, None if it is not in it."""
+    found = innermost(
+        frames, "_export_selected", "_evaluate", "_evaluate_and_checkpoint", "learn", "_train_policy_locked"
+    )
+    final = "final " if has_rows(run / "metrics.jsonl", POLICY_ITERATIONS, ROW) else ""
+    return {
+        "_export_selected": "export",
+        "_evaluate": f"{final}evaluation",
+        "_evaluate_and_checkpoint": f"{final}checkpoint",
+        "learn": "training",
+        "_train_policy_locked": "set-up or resume",
+        None: None,
+    }[found]
+
+
+def classify_train_policy(frames: list[str], run: Path) -> str:
+    return policy_stage(frames, run) or ("set-up or resume" if "train_policy" in frames else "start-up or exit")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# sweep
+# ----------------------------------------------------------------------------------------------------------------
+
+CELLS = (Path("cells") / "lambda_0_seed_0", Path("cells") / "lambda_2_seed_0")
+
+
+def cell_phases(cell: Path, prefix: str) -> tuple[Phase, ...]:
+    """A sweep cell in the folder's ``cell``: its ``train-policy`` run, then its final evaluation."""
+    done = cell / "exported" / "policy.json"  # the export's last file
+    final = Phase(f"{prefix}final evaluation (mopo evaluate)", lambda out, since: fresh(out / done, since))
+    return (*policy_phases(cell, prefix), final)
+
+
+def cell_stage(frames: list[str], cell: Path) -> str:
+    """Where in a sweep cell (mopo/experiments/sweep.py ``run_cell``) the stack is."""
+    if "evaluate_policy" in frames:
+        return "final evaluation (mopo evaluate)"
+    return policy_stage(frames, cell) or ("set-up or resume" if "train_policy" in frames else "record")
+
+
+def classify_sweep(frames: list[str], sweep_dir: Path, cells: tuple[Path, ...] = CELLS) -> str:
+    if "write_sweep_report" in frames:
+        return "report"
+    if "run_cell" not in frames:
+        return "set-up" if "run_sweep" in frames else "start-up or exit"
+    index = next((i for i, cell in enumerate(cells) if not (sweep_dir / cell / "cell.json").exists()), 0)
+    prefix = f"cell {index + 1} " if len(cells) > 1 else "cell "
+    return prefix + cell_stage(frames, sweep_dir / cells[index])
+
+
+SWEEP_PHASES = (
+    Phase("set-up", lambda out, since: True),
+    *(phase for index, cell in enumerate(CELLS) for phase in cell_phases(cell, f"cell {index + 1} ")),
+    Phase("report", lambda out, since: fresh(out / "sweep.csv", since)),  # the report's first file
+)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# pipeline
+# ----------------------------------------------------------------------------------------------------------------
+
+PIPELINE_CELL = Path("sweep") / "cells" / "lambda_1_seed_0"
+PIPELINE_PHASES = (
+    Phase("set-up", lambda out, since: True),
+    Phase("collect", lambda out, since: fresh(out / "collect", since)),
+    Phase("world model", lambda out, since: fresh(out / "world_model" / "metrics.jsonl", since)),
+    Phase("baseline world model", lambda out, since: fresh(out / "world_model_baseline" / "metrics.jsonl", since)),
+    Phase("world-model evaluation", lambda out, since: fresh(out / "world_model_eval", since)),
+    *cell_phases(PIPELINE_CELL, "sweep "),
+    Phase("diagnostics", lambda out, since: fresh(out / "diagnostics", since)),
+    Phase("report", lambda out, since: fresh(out / "report", since)),
+)
+PIPELINE_STAGES = {
+    "_collect_stage": "collect",
+    "_world_model_stage": "world model",
+    "_compare_stage": "baseline world model and comparison",
+    "evaluate_runs": "world-model evaluation",
+    "run_diagnostics": "diagnostics",
+    "write_report": "report",
+}
+
+
+def classify_pipeline(frames: list[str], out: Path) -> str:
+    """The stage run_pipeline (mopo/experiments/pipeline.py) is in: the function it called that is on the stack."""
+    if "run_pipeline" not in frames:
+        return "start-up or exit"
+    inside = frames[: frames.index("run_pipeline")]  # innermost first: the stage is the last of them
+    stage = inside[-1] if inside else None
+    if stage == "_sweep_stage":
+        return f"sweep {classify_sweep(frames, out / 'sweep', (PIPELINE_CELL.relative_to('sweep'),))}"
+    return PIPELINE_STAGES.get(stage or "", "bookkeeping")
+
+
+PIPELINE_RULES = Rules(
+    files={
+        "timings.json": "seconds per stage, wall-clock readings",
+        "events.out.tfevents.*": "TensorBoard events (the sweep cell's): wall times inside, and the file name holds "
+        "the start time, host and PID, so every resumed run writes a file of its own; the same numbers are in "
+        "metrics.jsonl, which is compared",
+        "rsl_rl.log": "rsl-rl's console log: iteration times, and each resumed run appends its own header",
+    },
+    lines={r"^Made \d{4}-\d\d-\d\dT": "the report's creation time"},
+    keys={
+        r"^status$": "what the last invocation did with a comparison cell (trained, evaluated, or read back when an "
+        "earlier, killed invocation had finished it), not its result"
+    },
+)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the harness
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def uninterrupted(launcher: Launcher, command: Command, log: Path) -> tuple[Path, list[float]]:
+    """Runs ``command`` once without a kill; moves its folder aside and returns where, with its phases' seconds."""
+    durations = time_phases(launcher, command.args, command.phases, command.folder, log)
+    reference = command.folder.with_name(f"{command.folder.name}_uninterrupted")
+    command.folder.rename(reference)
+    return reference, durations
+
+
+def kill_anywhere(
+    launcher: Launcher, command: Command, reference: Path, durations: list[float], tmp_path: Path
+) -> dict:
+    """Killed runs of ``command`` in its folder until ``kills_for(command)`` kills landed (at most :data:`SERIES`
+    runs), each compared with the uninterrupted one; returns the tally (:func:`tally`). A run that finishes before
+    its next kill point (the rerun of that phase took less CPU than drawn) leaves the points it did not reach, their
+    delays halved, to a fresh run."""
+    start, wanted, cpu = time.monotonic(), kills_for(command.name), cpu_seconds(launcher)
+    plan = kill_plan(durations, wanted, SEED)
+    records: list[KillRecord] = []
+    found: list[str] = []
+    while plan and len(records) < SERIES:
+        if records:
+            shutil.rmtree(command.folder)
+        log = tmp_path / f"killed_{len(records)}.log"
+        record = run_with_kills(launcher, command.args, command.phases, command.classify, command.folder, plan, log)
+        records.append(record)
+        found += differences(reference, command.folder, command.rules)
+        plan = [KillPoint(point.phase, point.delay / 2) for point in record.missed]
+    line = tally(command.name, records, not found, time.monotonic() - start, cpu_seconds(launcher) - cpu, durations)
+    assert not found, "\n".join(found[:20])
+    assert line["kills"] >= wanted, f"{line['kills']} kills landed in {SERIES} runs, {wanted} wanted"
+    return line
+
+
+def cpu_seconds(launcher: Launcher) -> float:
+    """CPU seconds of this process and of the commands the launcher ran so far."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime + launcher.cpu_seconds
+
+
+def tally(
+    command: str, records: list[KillRecord], identical: bool, seconds: float, cpu: float, durations: list[float]
+) -> dict:
+    """The numbers of a command's killed runs; appended to ``MOPO_KILL_REPORT`` when set."""
+    phases: dict[str, int] = {}
+    for record in records:
+        for name in record.landed:
+            phases[name] = phases.get(name, 0) + 1
+    line = {
+        "command": command,
+        "kills": sum(phases.values()),
+        "reruns_resumed": sum(phases.values()),  # each kill's rerun went on (a failed rerun fails the test first)
+        "killed_runs": len(records),
+        "runs_identical": len(records) if identical else 0,
+        "phases": phases,
+        "missed_points": [[point.phase, round(point.delay, 3)] for record in records for point in record.missed],
+        "seed": SEED,
+        "phase_cpu_s": [round(duration, 2) for duration in durations],  # of the uninterrupted run
+        "wall_s": round(seconds, 1),
+        "cpu_s": round(cpu, 1),  # the killed runs and the comparisons, beside the uninterrupted run
+    }
+    report(line)
+    return line
+
+
+def report(line: dict) -> None:
+    """Prints a test's numbers and appends them to ``MOPO_KILL_REPORT`` when set."""
+    path = os.environ.get("MOPO_KILL_REPORT")
+    if path:
+        with open(path, "a") as file:
+            file.write(json.dumps(line) + "\n")
+    print(json.dumps(line))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the tests
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def killed_anywhere(launcher: Launcher, command: Command, tmp_path: Path) -> dict:
+    reference, durations = uninterrupted(launcher, command, tmp_path / "uninterrupted.log")
+    return kill_anywhere(launcher, command, reference, durations, tmp_path)
+
+
+def write_artifacts(folder: Path, seconds: float, flip: bool) -> None:
+    """A checkpoint, metric rows, a CSV and a Markdown table, with wall-clock readings of ``seconds``."""
+    folder.mkdir()
+    weights = torch.tensor([0.25, -1.0])
+    if flip:
+        weights.view(torch.int32)[0] ^= 1  # the last bit of the mantissa
+    torch.save({"model": {"weight": weights}, "counters": {"elapsed_seconds": seconds}}, folder / "checkpoint.pt")
+    (folder / "metrics.jsonl").write_text(json.dumps({"step": 1, "loss": 0.5, "policy/update_time_s": seconds}) + "\n")
+    (folder / "cells.csv").write_text(f"variant,rmse,wall_s\nwm,1.35,{seconds}\n")
+    (folder / "report.md").write_text(
+        f"| variant | RMSE | total wall [s] |\n|---|---|---|\n| wm | 1.35 | {seconds} |\n"
+    )
+
+
+def test_the_comparison_sees_one_bit_and_no_wall_clock_reading(tmp_path: Path) -> None:
+    write_artifacts(tmp_path / "uninterrupted", 1.0, flip=False)
+    write_artifacts(tmp_path / "same", 9.0, flip=False)
+    write_artifacts(tmp_path / "flipped", 9.0, flip=True)
+    assert differences(tmp_path / "uninterrupted", tmp_path / "same", Rules()) == []
+    assert differences(tmp_path / "uninterrupted", tmp_path / "flipped", Rules()) == [
+        "checkpoint.pt: .model.weight: the tensors differ"
+    ]
+
+
+@pytest.mark.slow
+def test_train_wm_killed_anywhere_ends_bit_identical(launcher: Launcher, linear_data: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = ["train-wm", f"data.path={linear_data}", f"run_dir={run}", *WM_ARGS]
+    killed_anywhere(launcher, Command("train-wm", args, WM_PHASES, classify_train_wm, run), tmp_path)
+
+
+@pytest.mark.slow
+def test_train_policy_killed_anywhere_ends_bit_identical(launcher: Launcher, wm_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = ["train-policy", *policy_overrides(wm_run, run)]
+    phases = (Phase("set-up", lambda out, since: True), *policy_phases())
+    killed_anywhere(launcher, Command("train-policy", args, phases, classify_train_policy, run), tmp_path)
+
+
+@pytest.fixture(scope="module")
+def sweep(
+    launcher: Launcher, wm_run: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Command, Path, list[float]]:
+    """The λ ∈ {0, 2} sweep of test_interrupted_policy.py, run once uninterrupted: the command, where its folder
+    went, its phases' seconds."""
+    run = tmp_path_factory.mktemp("sweep") / "run"
+    command = Command("sweep", ["sweep", *sweep_overrides(wm_run, run)], SWEEP_PHASES, classify_sweep, run)
+    return (command, *uninterrupted(launcher, command, run.with_name("uninterrupted.log")))
+
+
+@pytest.mark.slow
+def test_sweep_killed_anywhere_gives_the_same_tables(launcher: Launcher, sweep, tmp_path: Path) -> None:
+    command, reference, durations = sweep
+    kill_anywhere(launcher, command, reference, durations, tmp_path)
+
+
+@pytest.mark.slow
+def test_pipeline_killed_anywhere_gives_the_same_tables(launcher: Launcher, tmp_path: Path) -> None:
+    kills_for("pipeline")  # skips the uninterrupted run too when there are no kill points
+    args = _tiny_pipeline(tmp_path)
+    sweep_config = yaml.safe_load((tmp_path / "sweep.yaml").read_text())
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump({**sweep_config, "lambdas": [1.0], "torch_threads": 1}))
+    command = Command("pipeline", args, PIPELINE_PHASES, classify_pipeline, tmp_path / "out", PIPELINE_RULES)
+    killed_anywhere(launcher, command, tmp_path)
+
+
+def sweep_rows(sweep_dir: Path) -> list[dict[str, str]]:
+    """``sweep.csv`` without ``run_dir`` (another folder for another sweep)."""
+    with (sweep_dir / "sweep.csv").open() as file:
+        return [{k: v for k, v in row.items() if k != "run_dir"} for row in csv.DictReader(file)]
+
+
+def kill_the_worker(cell: Path, ready: Callable[[], bool], killed: list[int]) -> None:
+    """Waits until ``ready``, then SIGKILLs the process holding ``cell``'s lock, a Ray worker (its PID is the lock
+    file's record); appends the PID to ``killed``."""
+    deadline = time.monotonic() + 600
+    while not (ready() and (cell / ".lock").exists()) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    pid = int((cell / ".lock").read_text().split()[0])
+    process_title = Path(f"/proc/{pid}/cmdline").read_bytes()
+    assert pid != os.getpid() and process_title.startswith(b"ray::"), process_title
+    os.kill(pid, signal.SIGKILL)
+    killed.append(pid)
+
+
+@pytest.mark.slow
+def test_a_ray_worker_killed_mid_cell_is_retried_and_gives_the_same_csv(
+    sweep, wm_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ray = pytest.importorskip("ray")
+    _, reference, _ = sweep
+    sweep_dir = tmp_path / "ray"
+    cell = sweep_dir / CELLS[1]
+    killed: list[int] = []
+    mid_cell = threading.Thread(
+        target=kill_the_worker, args=(cell, lambda: has_rows(cell / "metrics.jsonl", 1, ROW), killed), daemon=True
+    )
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the workers import this tree's package
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)  # one worker: the retry needs a new one
+    try:
+        mid_cell.start()
+        # The λ = 2 cell alone: its row is the uninterrupted sweep's (every column is the cell's own).
+        run_sweep(*load_sweep_config(None, [*sweep_overrides(wm_run, sweep_dir), "lambdas=[2.0]", "backend=ray"]))
+    finally:
+        ray.shutdown()
+    mid_cell.join(timeout=30)
+    assert len(killed) == 1, "the worker was not killed"
+    assert sweep_rows(sweep_dir) == [row for row in sweep_rows(reference) if float(row["penalty_lambda"]) == 2.0]
+    assert iteration_steps(cell) == list(range(1, POLICY_ITERATIONS + 1))  # each iteration logged once
+    assert "resume" in torch.load(cell / "checkpoint.pt", weights_only=True)["infos"]  # this tree's train_policy
+    report(
+        {"command": "sweep backend=ray, its worker killed mid-cell", "kills": 1, "killed_runs": 1, "runs_identical": 1}
+    )
+
+
+@pytest.mark.slow
+def test_a_second_train_policy_on_a_folder_in_use_is_refused(launcher: Launcher, wm_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = ["train-policy", *policy_overrides(wm_run, run)]
+    first = launcher.start(args, tmp_path / "first.log")
+    try:
+        deadline = time.monotonic() + 300
+        while not has_rows(run / "metrics.jsonl", 1, ROW):
+            assert launcher.returncode(first) is None, (tmp_path / "first.log").read_text()
+            assert time.monotonic() < deadline, "no iteration row of the first run"
+            time.sleep(0.005)
+        second = launcher.start(args, tmp_path / "second.log")
+        assert launcher.wait(second, 300) == 2
+        assert (tmp_path / "second.log").read_text().splitlines() == [
+            f"mopo train-policy: error: {run} is in use by train-policy (process {first}) (lock file {run / '.lock'}); "
+            "wait for it to finish or stop it"
+        ]
+        assert launcher.returncode(first) is None  # undisturbed: still training
+    finally:
+        os.kill(first, signal.SIGKILL)
+        launcher.wait(first, 30)
