@@ -1,5 +1,6 @@
 """Kills anywhere (issue 21, item 2): real ``train-wm``, ``train-policy``, ``sweep`` and ``pipeline`` runs SIGKILLed at
-seeded random moments of every phase (set-up, training, checkpoints, final evaluations, exports, reports), rerun
+seeded random moments of every phase (set-up, training, checkpoints, final evaluations, exports, the sweep's
+yardsticks, reports), rerun
 until they finish, end with the artifacts of an uninterrupted run (tests/reliability/kill_harness.py): the same
 tensors bit for bit, the same metric rows, reports, tables and exports, wall-clock readings aside. A Ray worker
 killed mid-cell is retried and the sweep gives the same CSV; a second ``train-policy`` on a folder in use is refused.
@@ -10,7 +11,6 @@ Kill points per command: ``MOPO_KILLS`` (default :data:`DEFAULT_KILLS`, what CI 
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import resource
@@ -18,6 +18,7 @@ import shutil
 import signal
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,8 +34,6 @@ from tests.reliability.kill_harness import (
     KillPoint,
     KillRecord,
     Phase,
-    Rules,
-    differences,
     fresh,
     innermost,
     kill_plan,
@@ -42,15 +41,22 @@ from tests.reliability.kill_harness import (
     time_phases,
 )
 from tests.reliability.launcher import ROOT, Launcher
-from tests.reliability.test_interrupted_policy import iteration_steps, policy_overrides, sweep_overrides, wm_run
+from tests.reliability.run_comparison import Rules, differences
+from tests.reliability.test_interrupted_policy import (
+    iteration_steps,
+    policy_overrides,
+    sweep_overrides,
+    sweep_rows,
+    wm_run,
+)
 from tests.worldmodel.test_trainer import TINY
 
 __all__ = ["wm_run"]  # the module fixture: a tiny world model on a tiny real Ant collection
 
-DEFAULT_KILLS = {"train-wm": 5, "train-policy": 4, "sweep": 2, "pipeline": 0}
-"""Kill points per command in the default run (CI, about 90 CPU seconds in all); ``MOPO_KILLS=20`` gives every
-command 20. The pipeline's (0: skipped) cost a minute and a half of CPU for its uninterrupted run and one killed
-one; each stage is a command killed here, and ``MOPO_KILLS`` runs it."""
+DEFAULT_KILLS = {"train-wm": 4, "train-policy": 5, "sweep": 3, "pipeline": 3}
+"""Kill points per command in the default run (CI): one per phase of ``train-wm`` and ``train-policy`` (the export
+included), a few spread over the sweep's and the pipeline's phases. ``MOPO_KILLS=20`` gives every command 20
+(RELIABILITY.md has the tally), ``MOPO_KILLS=0`` skips the kill tests."""
 SEED = int(os.environ.get("MOPO_KILL_SEED", "0"))
 SERIES = 5
 """Killed runs per command at most: a run that finishes before its last kill points leaves them to a new run."""
@@ -60,7 +66,7 @@ def kills_for(command: str) -> int:
     """The kill points of ``command``'s test (skipped at 0)."""
     kills = int(os.environ.get("MOPO_KILLS", DEFAULT_KILLS[command]))
     if kills == 0:
-        pytest.skip(f"{command}: no kill points in the default run; MOPO_KILLS=20 runs it (RELIABILITY.md)")
+        pytest.skip(f"{command}: MOPO_KILLS=0, no kill points")
     return kills
 
 
@@ -126,7 +132,9 @@ def classify_train_wm(frames: list[str], run: Path) -> str:
 # train-policy (and the sweep cells)
 # ----------------------------------------------------------------------------------------------------------------
 
-POLICY_ITERATIONS = 4  # test_interrupted_policy.POLICY: evaluations, candidates and checkpoints at 2 and 4
+POLICY_ITERATIONS = 4
+"""Iterations of every ``train-policy`` run here, a sweep's and the pipeline's cells included
+(test_interrupted_policy.POLICY): evaluations, candidates and checkpoints at 2 and 4."""
 ROW = "policy/loss_surrogate"  # in every iteration row, in no evaluation row
 
 
@@ -189,6 +197,8 @@ def cell_stage(frames: list[str], cell: Path) -> str:
 def classify_sweep(frames: list[str], sweep_dir: Path, cells: tuple[Path, ...] = CELLS) -> str:
     if "write_sweep_report" in frames:
         return "report"
+    if "with_yardsticks" in frames:
+        return "yardsticks (the behaviour policy evaluated)"
     if "run_cell" not in frames:
         return "set-up" if "run_sweep" in frames else "start-up or exit"
     index = next((i for i, cell in enumerate(cells) if not (sweep_dir / cell / "cell.json").exists()), 0)
@@ -196,10 +206,20 @@ def classify_sweep(frames: list[str], sweep_dir: Path, cells: tuple[Path, ...] =
     return prefix + cell_stage(frames, sweep_dir / cells[index])
 
 
+def sweep_end_phases(last_cell: Path, sweep_dir: Path = Path(), prefix: str = "") -> tuple[Phase, ...]:
+    """What a sweep in the folder's ``sweep_dir`` does after its cells (mopo/experiments/sweep.py ``sweep_result``):
+    the yardsticks (the collection's behaviour policy evaluated as each cell's policy was, into ``behaviour/``), which
+    begin once the last cell (in the folder's ``last_cell``) wrote its record, then the report."""
+    return (
+        Phase(f"{prefix}yardsticks", lambda out, since: fresh(out / last_cell / "cell.json", since)),
+        Phase(f"{prefix}report", lambda out, since: fresh(out / sweep_dir / "sweep.csv", since)),  # its first file
+    )
+
+
 SWEEP_PHASES = (
     Phase("set-up", lambda out, since: True),
     *(phase for index, cell in enumerate(CELLS) for phase in cell_phases(cell, f"cell {index + 1} ")),
-    Phase("report", lambda out, since: fresh(out / "sweep.csv", since)),  # the report's first file
+    *sweep_end_phases(CELLS[-1]),
 )
 
 
@@ -208,15 +228,22 @@ SWEEP_PHASES = (
 # ----------------------------------------------------------------------------------------------------------------
 
 PIPELINE_CELL = Path("sweep") / "cells" / "lambda_1_seed_0"
+SWEEP_REPORT_DONE = Path("sweep") / "episodes_over_iterations.png"
+"""The sweep report's last file (mopo/reports/report.py ``write_sweep_report``): the diagnostics begin then."""
 PIPELINE_PHASES = (
     Phase("set-up", lambda out, since: True),
     Phase("collect", lambda out, since: fresh(out / "collect", since)),
     Phase("world model", lambda out, since: fresh(out / "world_model" / "metrics.jsonl", since)),
-    Phase("baseline world model", lambda out, since: fresh(out / "world_model_baseline" / "metrics.jsonl", since)),
-    Phase("world-model evaluation", lambda out, since: fresh(out / "world_model_eval", since)),
+    Phase(
+        "baseline world model and comparison",
+        lambda out, since: fresh(out / "world_model_baseline" / "metrics.jsonl", since),
+    ),
+    Phase("world-model evaluation", lambda out, since: fresh(out / "compare" / "compare.json", since)),  # last
+    Phase("sweep set-up", lambda out, since: fresh(out / "sweep" / "sweep.json", since)),  # the sweep's first file
     *cell_phases(PIPELINE_CELL, "sweep "),
-    Phase("diagnostics", lambda out, since: fresh(out / "diagnostics", since)),
-    Phase("report", lambda out, since: fresh(out / "report", since)),
+    *sweep_end_phases(PIPELINE_CELL, Path("sweep"), "sweep "),
+    Phase("diagnostics", lambda out, since: fresh(out / SWEEP_REPORT_DONE, since)),
+    Phase("report", lambda out, since: fresh(out / "diagnostics" / "diagnostics.json", since)),  # its last file
 )
 PIPELINE_STAGES = {
     "_collect_stage": "collect",
@@ -277,6 +304,7 @@ def kill_anywhere(
     delays halved, to a fresh run."""
     start, wanted, cpu = time.monotonic(), kills_for(command.name), cpu_seconds(launcher)
     plan = kill_plan(durations, wanted, SEED)
+    planned = [command.phases[point.phase].name for point in plan]
     records: list[KillRecord] = []
     found: list[str] = []
     while plan and len(records) < SERIES:
@@ -287,7 +315,8 @@ def kill_anywhere(
         records.append(record)
         found += differences(reference, command.folder, command.rules)
         plan = [KillPoint(point.phase, point.delay / 2) for point in record.missed]
-    line = tally(command.name, records, not found, time.monotonic() - start, cpu_seconds(launcher) - cpu, durations)
+    seconds, cpu = time.monotonic() - start, cpu_seconds(launcher) - cpu
+    line = tally(command.name, planned, records, not found, seconds, cpu, durations)
     assert not found, "\n".join(found[:20])
     assert line["kills"] >= wanted, f"{line['kills']} kills landed in {SERIES} runs, {wanted} wanted"
     return line
@@ -300,20 +329,25 @@ def cpu_seconds(launcher: Launcher) -> float:
 
 
 def tally(
-    command: str, records: list[KillRecord], identical: bool, seconds: float, cpu: float, durations: list[float]
+    command: str,
+    planned: list[str],
+    records: list[KillRecord],
+    identical: bool,
+    seconds: float,
+    cpu: float,
+    durations: list[float],
 ) -> dict:
-    """The numbers of a command's killed runs; appended to ``MOPO_KILL_REPORT`` when set."""
-    phases: dict[str, int] = {}
-    for record in records:
-        for name in record.landed:
-            phases[name] = phases.get(name, 0) + 1
+    """The numbers of a command's killed runs (``planned``: the phase of each kill point, by the folder; ``phases``:
+    where each kill landed, by the killed process's stack); appended to ``MOPO_KILL_REPORT`` when set."""
+    phases = Counter(name for record in records for name in record.landed)
     line = {
         "command": command,
         "kills": sum(phases.values()),
         "reruns_resumed": sum(phases.values()),  # each kill's rerun went on (a failed rerun fails the test first)
         "killed_runs": len(records),
         "runs_identical": len(records) if identical else 0,
-        "phases": phases,
+        "planned": dict(Counter(planned)),
+        "phases": dict(phases),
         "missed_points": [[point.phase, round(point.delay, 3)] for record in records for point in record.missed],
         "seed": SEED,
         "phase_cpu_s": [round(duration, 2) for duration in durations],  # of the uninterrupted run
@@ -404,15 +438,10 @@ def test_pipeline_killed_anywhere_gives_the_same_tables(launcher: Launcher, tmp_
     kills_for("pipeline")  # skips the uninterrupted run too when there are no kill points
     args = _tiny_pipeline(tmp_path)
     sweep_config = yaml.safe_load((tmp_path / "sweep.yaml").read_text())
-    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump({**sweep_config, "lambdas": [1.0], "torch_threads": 1}))
+    one_cell = {"lambdas": [1.0], "iterations": POLICY_ITERATIONS, "torch_threads": 1}  # the cell's phases' count
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump({**sweep_config, **one_cell}))
     command = Command("pipeline", args, PIPELINE_PHASES, classify_pipeline, tmp_path / "out", PIPELINE_RULES)
     killed_anywhere(launcher, command, tmp_path)
-
-
-def sweep_rows(sweep_dir: Path) -> list[dict[str, str]]:
-    """``sweep.csv`` without ``run_dir`` (another folder for another sweep)."""
-    with (sweep_dir / "sweep.csv").open() as file:
-        return [{k: v for k, v in row.items() if k != "run_dir"} for row in csv.DictReader(file)]
 
 
 def kill_the_worker(cell: Path, ready: Callable[[], bool], killed: list[int]) -> None:
