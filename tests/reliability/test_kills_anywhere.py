@@ -1,9 +1,9 @@
 """Kills anywhere (issue 21, item 2): real ``train-wm``, ``train-policy``, ``sweep`` and ``pipeline`` runs SIGKILLed at
 seeded random moments of every phase (set-up, training, checkpoints, final evaluations, exports, the sweep's
-yardsticks, reports), rerun
-until they finish, end with the artifacts of an uninterrupted run (tests/reliability/kill_harness.py): the same
-tensors bit for bit, the same metric rows, reports, tables and exports, wall-clock readings aside. A Ray worker
-killed mid-cell is retried and the sweep gives the same CSV; a second ``train-policy`` on a folder in use is refused.
+yardsticks, reports), rerun until they finish, end with the artifacts of an uninterrupted run
+(tests/reliability/kill_harness.py, tests/reliability/run_comparison.py): the same tensors bit for bit, the same
+metric rows, reports, tables and exports, wall-clock readings aside. A Ray worker killed mid-cell is retried and the
+sweep gives the same CSV; a second ``train-policy`` on a folder in use is refused.
 
 Kill points per command: ``MOPO_KILLS`` (default :data:`DEFAULT_KILLS`, what CI runs), drawn from ``MOPO_KILL_SEED``
 (default 0). With ``MOPO_KILL_REPORT=<file>`` each test appends its tally as a JSON line (RELIABILITY.md's table).
@@ -86,6 +86,13 @@ def has_rows(path: Path, rows: int = 1, marker: str = "") -> bool:
     return sum(marker in line for line in lines) >= rows
 
 
+def outside_the_command(frames: list[str]) -> str:
+    """Where a kill landed that is in none of the command's own stages: in ``mopo.cli.main.main`` around them
+    (arguments, configs, the summary it prints), or in no frame of it (after it returned: the interpreter's exit; the
+    fork server's child calls it at once, so there is no start-up before it)."""
+    return "command line (arguments, configs, summary)" if frames else "exit (after the command returned)"
+
+
 @dataclass(frozen=True)
 class Command:
     """A command run into ``folder``: its arguments, the phases its kills are planned over and how a kill's stack
@@ -117,14 +124,18 @@ WM_PHASES = (
 
 
 def classify_train_wm(frames: list[str], run: Path) -> str:
-    found = innermost(frames, "write_calibration", "save_checkpoint", "train_iteration", "_run_train_wm")
+    """Where in ``_run_train_wm`` (mopo/cli/main.py) and the trainer (worldmodel/training/trainer.py) the stack is."""
+    found = innermost(
+        frames, "write_calibration", "save_checkpoint", "measure_reference", "train_iteration", "_run_train_wm"
+    )
     final = has_rows(run / "metrics.jsonl", WM_ITERATIONS)
     return {
         "write_calibration": "calibration",
         "save_checkpoint": "final checkpoint" if final else "checkpoint",
+        "measure_reference": "u_ref of the final model",
         "train_iteration": "training",
         "_run_train_wm": "set-up or resume",
-        None: "start-up or exit",
+        None: outside_the_command(frames),
     }[found]
 
 
@@ -170,7 +181,9 @@ def policy_stage(frames: list[str], run: Path) -> str | None:
 
 
 def classify_train_policy(frames: list[str], run: Path) -> str:
-    return policy_stage(frames, run) or ("set-up or resume" if "train_policy" in frames else "start-up or exit")
+    return policy_stage(frames, run) or (
+        "set-up or resume" if "train_policy" in frames else outside_the_command(frames)
+    )
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -200,7 +213,7 @@ def classify_sweep(frames: list[str], sweep_dir: Path, cells: tuple[Path, ...] =
     if "with_yardsticks" in frames:
         return "yardsticks (the behaviour policy evaluated)"
     if "run_cell" not in frames:
-        return "set-up" if "run_sweep" in frames else "start-up or exit"
+        return "set-up" if "run_sweep" in frames else outside_the_command(frames)
     index = next((i for i, cell in enumerate(cells) if not (sweep_dir / cell / "cell.json").exists()), 0)
     prefix = f"cell {index + 1} " if len(cells) > 1 else "cell "
     return prefix + cell_stage(frames, sweep_dir / cells[index])
@@ -208,10 +221,18 @@ def classify_sweep(frames: list[str], sweep_dir: Path, cells: tuple[Path, ...] =
 
 def sweep_end_phases(last_cell: Path, sweep_dir: Path = Path(), prefix: str = "") -> tuple[Phase, ...]:
     """What a sweep in the folder's ``sweep_dir`` does after its cells (mopo/experiments/sweep.py ``sweep_result``):
-    the yardsticks (the collection's behaviour policy evaluated as each cell's policy was, into ``behaviour/``), which
-    begin once the last cell (in the folder's ``last_cell``) wrote its record, then the report."""
+    the yardsticks (the collection's behaviour policy evaluated as each cell's policy was, into ``behaviour/``), then
+    the report.
+
+    The yardsticks begin once this run's sweep started (its ``sweep.json``) and the last cell (in the folder's
+    ``last_cell``) has its record: as that record is written, or at once in a rerun that reads every cell back (which
+    redoes the yardsticks a kill cut short, and writes no record a ``fresh`` test could see)."""
+
+    def yardsticks(out: Path, since: int) -> bool:
+        return fresh(out / sweep_dir / "sweep.json", since) and (out / last_cell / "cell.json").exists()
+
     return (
-        Phase(f"{prefix}yardsticks", lambda out, since: fresh(out / last_cell / "cell.json", since)),
+        Phase(f"{prefix}yardsticks", yardsticks),
         Phase(f"{prefix}report", lambda out, since: fresh(out / sweep_dir / "sweep.csv", since)),  # its first file
     )
 
@@ -258,7 +279,7 @@ PIPELINE_STAGES = {
 def classify_pipeline(frames: list[str], out: Path) -> str:
     """The stage run_pipeline (mopo/experiments/pipeline.py) is in: the function it called that is on the stack."""
     if "run_pipeline" not in frames:
-        return "start-up or exit"
+        return outside_the_command(frames)
     inside = frames[: frames.index("run_pipeline")]  # innermost first: the stage is the last of them
     stage = inside[-1] if inside else None
     if stage == "_sweep_stage":
@@ -266,6 +287,8 @@ def classify_pipeline(frames: list[str], out: Path) -> str:
     return PIPELINE_STAGES.get(stage or "", "bookkeeping")
 
 
+PIPELINE_TIMED_STAGES = ("collect", "world_model", "compare", "world_model_eval", "sweep", "diagnostics")
+"""The stages of a ``backend: local`` pipeline with a time in ``timings.json`` (mopo/experiments/pipeline.py)."""
 PIPELINE_RULES = Rules(
     files={
         "timings.json": "seconds per stage, wall-clock readings",
@@ -274,7 +297,12 @@ PIPELINE_RULES = Rules(
         "metrics.jsonl, which is compared",
         "rsl_rl.log": "rsl-rl's console log: iteration times, and each resumed run appends its own header",
     },
-    lines={r"^Made \d{4}-\d\d-\d\dT": "the report's creation time"},
+    lines={
+        r"^Made \d{4}-\d\d-\d\dT": "the report's creation time",
+        rf"^\| ({'|'.join(PIPELINE_TIMED_STAGES)}) \| \d+ \|$": "the rows of 'Time per stage (when it last ran)': "
+        "wall-clock readings, and a stage killed after its work was complete but before its time was recorded has "
+        "none (its rerun finds nothing to do), so which rows there are depends on where the kills fell",
+    },
     keys={
         r"^status$": "what the last invocation did with a comparison cell (trained, evaluated, or read back when an "
         "earlier, killed invocation had finished it), not its result"
