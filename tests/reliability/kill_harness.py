@@ -16,22 +16,29 @@ Python stack (:mod:`faulthandler`, a C-level handler; the process goes on), and 
 names the phase from the functions on it (``_export_selected``: the export; ``evaluate_policy``: a sweep cell's
 final evaluation). A rerun that fails (any exit but 0 or the kill) fails the test.
 
-What the killed runs left is then compared with the uninterrupted run's folder by
-:mod:`tests.reliability.run_comparison`.
+:func:`kill_anywhere` does it all for a :class:`Command` whose uninterrupted run :func:`uninterrupted` made: the killed
+runs, the comparison of what they left with the uninterrupted run's folder (:mod:`tests.reliability.run_comparison`)
+and the tally (:func:`tally`: kill points per phase, where the kills landed, the runs, whether the folders agree).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import re
+import resource
+import shutil
 import signal
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from tests.reliability.launcher import Launcher
+from tests.reliability.run_comparison import Rules, differences
 
 POLL_SECONDS = 0.002
 ENDED_BY_THE_STACK_REQUEST = (-signal.SIGUSR1, -signal.SIGSEGV)
@@ -265,3 +272,116 @@ def _wait_for_cpu(launcher: Launcher, pid: int, cpu_seconds: float) -> int | Non
 
 def _tail(log: Path) -> str:
     return log.read_text(errors="replace")[-3000:] if log.exists() else "(no log)"
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# a command's uninterrupted run, its killed runs and their tally
+# ----------------------------------------------------------------------------------------------------------------
+
+SERIES = 5
+"""Killed runs per command at most: a run that finishes before its last kill points leaves them to a new run."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command run into ``folder``: its arguments, the phases its kills are planned over (:class:`Phase`), how a
+    kill's stack names the phase it landed in (:data:`Classify`) and what the comparison of its folders leaves out
+    beside the wall-clock readings (:class:`~tests.reliability.run_comparison.Rules`)."""
+
+    name: str
+    args: list[str]
+    phases: tuple[Phase, ...]
+    classify: Classify
+    folder: Path
+    rules: Rules = field(default_factory=Rules)
+
+
+def uninterrupted(launcher: Launcher, command: Command, log: Path) -> tuple[Path, list[float]]:
+    """Runs ``command`` once without a kill; moves its folder aside and returns where, with its phases' seconds."""
+    durations = time_phases(launcher, command.args, command.phases, command.folder, log)
+    reference = command.folder.with_name(f"{command.folder.name}_uninterrupted")
+    command.folder.rename(reference)
+    return reference, durations
+
+
+def kill_anywhere(
+    launcher: Launcher,
+    command: Command,
+    reference: Path,
+    durations: list[float],
+    kills: int,
+    seed: int,
+    logs: Path,
+) -> dict[str, Any]:
+    """Killed runs of ``command`` in its folder (their logs in ``logs``) until ``kills`` kills drawn from ``seed``
+    landed (at most :data:`SERIES` runs), each compared with the uninterrupted one in ``reference``; returns the
+    tally (:func:`tally`). A run that finishes before its next kill point (the rerun of that phase took less CPU
+    than drawn) leaves the points it did not reach, their delays halved, to a fresh run.
+
+    Raises:
+        AssertionError: If a folder differs from the uninterrupted one, or fewer than ``kills`` kills landed.
+    """
+    start, cpu = time.monotonic(), cpu_seconds(launcher)
+    plan = kill_plan(durations, kills, seed)
+    planned = [command.phases[point.phase].name for point in plan]
+    records: list[KillRecord] = []
+    found: list[str] = []
+    while plan and len(records) < SERIES:
+        if records:
+            shutil.rmtree(command.folder)
+        log = logs / f"killed_{len(records)}.log"
+        record = run_with_kills(launcher, command.args, command.phases, command.classify, command.folder, plan, log)
+        records.append(record)
+        found += differences(reference, command.folder, command.rules)
+        plan = [KillPoint(point.phase, point.delay / 2) for point in record.missed]
+    seconds, cpu = time.monotonic() - start, cpu_seconds(launcher) - cpu
+    line = tally(command.name, seed, planned, records, not found, seconds, cpu, durations)
+    assert not found, "\n".join(found[:20])
+    assert line["kills"] >= kills, f"{line['kills']} kills landed in {SERIES} runs, {kills} wanted"
+    return line
+
+
+def cpu_seconds(launcher: Launcher) -> float:
+    """CPU seconds of this process and of the commands the launcher ran so far."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime + launcher.cpu_seconds
+
+
+def tally(
+    command: str,
+    seed: int,
+    planned: list[str],
+    records: list[KillRecord],
+    identical: bool,
+    seconds: float,
+    cpu: float,
+    durations: list[float],
+) -> dict[str, Any]:
+    """The numbers of a command's killed runs (``planned``: the phase of each kill point, by the folder; ``phases``:
+    where each kill landed, by the killed process's stack); appended to ``MOPO_KILL_REPORT`` when set."""
+    phases = Counter(name for record in records for name in record.landed)
+    line = {
+        "command": command,
+        "kills": sum(phases.values()),
+        "reruns_resumed": sum(phases.values()),  # each kill's rerun went on (a failed rerun fails the test first)
+        "killed_runs": len(records),
+        "runs_identical": len(records) if identical else 0,
+        "planned": dict(Counter(planned)),
+        "phases": dict(phases),
+        "missed_points": [[point.phase, round(point.delay, 3)] for record in records for point in record.missed],
+        "seed": seed,
+        "phase_cpu_s": [round(duration, 2) for duration in durations],  # of the uninterrupted run
+        "wall_s": round(seconds, 1),
+        "cpu_s": round(cpu, 1),  # the killed runs and the comparisons, beside the uninterrupted run
+    }
+    report(line)
+    return line
+
+
+def report(line: dict[str, Any]) -> None:
+    """Prints a test's numbers and appends them to ``MOPO_KILL_REPORT`` when set."""
+    path = os.environ.get("MOPO_KILL_REPORT")
+    if path:
+        with open(path, "a") as file:
+            file.write(json.dumps(line) + "\n")
+    print(json.dumps(line))

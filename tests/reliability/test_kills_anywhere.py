@@ -13,14 +13,10 @@ from __future__ import annotations
 
 import json
 import os
-import resource
-import shutil
 import signal
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -30,15 +26,13 @@ import yaml
 from mopo.experiments.sweep import load_sweep_config, run_sweep
 from tests.mopo.test_pipeline import _tiny_pipeline
 from tests.reliability.kill_harness import (
-    Classify,
-    KillPoint,
-    KillRecord,
+    Command,
     Phase,
     fresh,
     innermost,
-    kill_plan,
-    run_with_kills,
-    time_phases,
+    kill_anywhere,
+    report,
+    uninterrupted,
 )
 from tests.reliability.launcher import ROOT, Launcher
 from tests.reliability.run_comparison import Rules, differences
@@ -58,8 +52,6 @@ DEFAULT_KILLS = {"train-wm": 4, "train-policy": 5, "sweep": 3, "pipeline": 3}
 included), a few spread over the sweep's and the pipeline's phases. ``MOPO_KILLS=20`` gives every command 20
 (RELIABILITY.md has the tally), ``MOPO_KILLS=0`` skips the kill tests."""
 SEED = int(os.environ.get("MOPO_KILL_SEED", "0"))
-SERIES = 5
-"""Killed runs per command at most: a run that finishes before its last kill points leaves them to a new run."""
 
 
 def kills_for(command: str) -> int:
@@ -91,19 +83,6 @@ def outside_the_command(frames: list[str]) -> str:
     (arguments, configs, the summary it prints), or in no frame of it (after it returned: the interpreter's exit; the
     fork server's child calls it at once, so there is no start-up before it)."""
     return "command line (arguments, configs, summary)" if frames else "exit (after the command returned)"
-
-
-@dataclass(frozen=True)
-class Command:
-    """A command run into ``folder``: its arguments, the phases its kills are planned over and how a kill's stack
-    names the phase it landed in (kill_harness.Phase, kill_harness.Classify)."""
-
-    name: str
-    args: list[str]
-    phases: tuple[Phase, ...]
-    classify: Classify
-    folder: Path
-    rules: Rules = field(default_factory=Rules)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -311,98 +290,14 @@ PIPELINE_RULES = Rules(
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# the harness
-# ----------------------------------------------------------------------------------------------------------------
-
-
-def uninterrupted(launcher: Launcher, command: Command, log: Path) -> tuple[Path, list[float]]:
-    """Runs ``command`` once without a kill; moves its folder aside and returns where, with its phases' seconds."""
-    durations = time_phases(launcher, command.args, command.phases, command.folder, log)
-    reference = command.folder.with_name(f"{command.folder.name}_uninterrupted")
-    command.folder.rename(reference)
-    return reference, durations
-
-
-def kill_anywhere(
-    launcher: Launcher, command: Command, reference: Path, durations: list[float], tmp_path: Path
-) -> dict:
-    """Killed runs of ``command`` in its folder until ``kills_for(command)`` kills landed (at most :data:`SERIES`
-    runs), each compared with the uninterrupted one; returns the tally (:func:`tally`). A run that finishes before
-    its next kill point (the rerun of that phase took less CPU than drawn) leaves the points it did not reach, their
-    delays halved, to a fresh run."""
-    start, wanted, cpu = time.monotonic(), kills_for(command.name), cpu_seconds(launcher)
-    plan = kill_plan(durations, wanted, SEED)
-    planned = [command.phases[point.phase].name for point in plan]
-    records: list[KillRecord] = []
-    found: list[str] = []
-    while plan and len(records) < SERIES:
-        if records:
-            shutil.rmtree(command.folder)
-        log = tmp_path / f"killed_{len(records)}.log"
-        record = run_with_kills(launcher, command.args, command.phases, command.classify, command.folder, plan, log)
-        records.append(record)
-        found += differences(reference, command.folder, command.rules)
-        plan = [KillPoint(point.phase, point.delay / 2) for point in record.missed]
-    seconds, cpu = time.monotonic() - start, cpu_seconds(launcher) - cpu
-    line = tally(command.name, planned, records, not found, seconds, cpu, durations)
-    assert not found, "\n".join(found[:20])
-    assert line["kills"] >= wanted, f"{line['kills']} kills landed in {SERIES} runs, {wanted} wanted"
-    return line
-
-
-def cpu_seconds(launcher: Launcher) -> float:
-    """CPU seconds of this process and of the commands the launcher ran so far."""
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime + launcher.cpu_seconds
-
-
-def tally(
-    command: str,
-    planned: list[str],
-    records: list[KillRecord],
-    identical: bool,
-    seconds: float,
-    cpu: float,
-    durations: list[float],
-) -> dict:
-    """The numbers of a command's killed runs (``planned``: the phase of each kill point, by the folder; ``phases``:
-    where each kill landed, by the killed process's stack); appended to ``MOPO_KILL_REPORT`` when set."""
-    phases = Counter(name for record in records for name in record.landed)
-    line = {
-        "command": command,
-        "kills": sum(phases.values()),
-        "reruns_resumed": sum(phases.values()),  # each kill's rerun went on (a failed rerun fails the test first)
-        "killed_runs": len(records),
-        "runs_identical": len(records) if identical else 0,
-        "planned": dict(Counter(planned)),
-        "phases": dict(phases),
-        "missed_points": [[point.phase, round(point.delay, 3)] for record in records for point in record.missed],
-        "seed": SEED,
-        "phase_cpu_s": [round(duration, 2) for duration in durations],  # of the uninterrupted run
-        "wall_s": round(seconds, 1),
-        "cpu_s": round(cpu, 1),  # the killed runs and the comparisons, beside the uninterrupted run
-    }
-    report(line)
-    return line
-
-
-def report(line: dict) -> None:
-    """Prints a test's numbers and appends them to ``MOPO_KILL_REPORT`` when set."""
-    path = os.environ.get("MOPO_KILL_REPORT")
-    if path:
-        with open(path, "a") as file:
-            file.write(json.dumps(line) + "\n")
-    print(json.dumps(line))
-
-
-# ----------------------------------------------------------------------------------------------------------------
 # the tests
 # ----------------------------------------------------------------------------------------------------------------
 
 
-def killed_anywhere(launcher: Launcher, command: Command, tmp_path: Path) -> dict:
+def killed_anywhere(launcher: Launcher, command: Command, tmp_path: Path) -> None:
+    """An uninterrupted run of ``command``, then its killed runs (``MOPO_KILLS`` kill points)."""
     reference, durations = uninterrupted(launcher, command, tmp_path / "uninterrupted.log")
-    return kill_anywhere(launcher, command, reference, durations, tmp_path)
+    kill_anywhere(launcher, command, reference, durations, kills_for(command.name), SEED, tmp_path)
 
 
 def write_artifacts(folder: Path, seconds: float, flip: bool) -> None:
@@ -458,7 +353,7 @@ def sweep(
 @pytest.mark.slow
 def test_sweep_killed_anywhere_gives_the_same_tables(launcher: Launcher, sweep, tmp_path: Path) -> None:
     command, reference, durations = sweep
-    kill_anywhere(launcher, command, reference, durations, tmp_path)
+    kill_anywhere(launcher, command, reference, durations, kills_for(command.name), SEED, tmp_path)
 
 
 @pytest.mark.slow
