@@ -275,6 +275,9 @@ PIPELINE_RULES = Rules(
         "the start time, host and PID, so every resumed run writes a file of its own; the same numbers are in "
         "metrics.jsonl, which is compared",
         "rsl_rl.log": "rsl-rl's console log: iteration times, and each resumed run appends its own header",
+        "rsl_rl/git/*.diff": "rsl-rl's record of the git status of the code's checkout as each (re)started run "
+        "found it (found from rsl-rl's own files: a virtual environment inside a checkout records that checkout, "
+        "whose untracked files may change between two runs), not a result",
     },
     lines={
         r"^Made \d{4}-\d\d-\d\dT": "the report's creation time",
