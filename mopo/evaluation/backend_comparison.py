@@ -152,8 +152,8 @@ def _gap_by_term(imagined: Rollout, simulated: Rollout) -> dict[str, float]:
 
 
 def _side_summary(rollout: Rollout, penalty: UncertaintyPenalty | None) -> dict[str, Any]:
-    """Return, length, termination and reward per step of one side; with ``penalty`` (the imagined side) also the
-    penalized return and ``u`` (mean, per step, estimator and units)."""
+    """Return, each reward term's return, length, termination and reward per step of one side; with ``penalty`` (the
+    imagined side) also the penalized return and ``u`` (mean, per step, estimator and units)."""
     returns = rollout.returns()
     steps = rollout.alive.sum()
     summary = {
