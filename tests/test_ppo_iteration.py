@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from envs.collection.collect import CollectConfig, collect
+from tests.mopo.test_train import TINY_WM as TRAIN_TINY_WM
 from worldmodel.base.config import load_config
 from worldmodel.run.train_config import TrainConfig
 from worldmodel.training.trainer import Trainer
@@ -21,25 +22,16 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from gpu_suite import parse_tables  # noqa: E402  # benchmarks/ is a folder of scripts, not a package
 
 PARTS = ["env step", "policy inference", "rollout storage", "other collection", "PPO update", "logging/other"]
-TINY_WM = [
-    "device=cpu",
+TINY_WM = [  # tests/mopo/test_train.py's tiny model, cut to the shortest windows and one iteration of each phase
+    *TRAIN_TINY_WM,
     "data.history=4",
     "data.forecast=4",
     "data.stride=4",
-    "data.constant_dims=passthrough",
-    "model.hidden_size=16",
-    "model.num_layers=1",
     "model.num_heads=2",
-    "model.head_hidden=[16]",
-    "truncation.mode=fixed",
     "truncation.fixed_horizon=4",
     "truncation.iterations=1",
-    "truncation.warmup_single_iterations=1",
     "truncation.warmup_full_iterations=0",
-    "optim.batch_size=8",
     "optim.minibatches_per_iteration=1",
-    "log.val_windows=8",
-    "log.tensorboard=false",
 ]
 
 
